@@ -1,0 +1,28 @@
+"""cacto_envs: control tasks written once in pure JAX, viewed as Gymnasium, vector, Brax and CasADi envs.
+
+    import gymnasium as gym
+    import cacto_envs  # registers the Cacto* ids
+    env = gym.make("CactoPointMass-v0")
+    task = cacto_envs.make_task("CactoPointMass-v0")  # the pure-JAX hooks
+"""
+
+from cacto_envs.registry import TaskSpec, list_tasks, make_task, register_task, task_spec
+from cacto_envs.task import Task
+from cacto_envs.tasks.point_mass import PointMass, SingleIntegrator
+from cacto_envs.tasks.toy1d import Toy1D
+
+for _task in (PointMass, SingleIntegrator, Toy1D):
+    register_task(_task)
+del _task
+
+__all__ = [
+    "Task",
+    "TaskSpec",
+    "list_tasks",
+    "make_task",
+    "register_task",
+    "task_spec",
+    "PointMass",
+    "SingleIntegrator",
+    "Toy1D",
+]
