@@ -6,7 +6,8 @@ float32 observations, Python float rewards, Python bool flags), validates input 
 Seeding: ``reset(seed=s)`` starts the episode-key chain at ``jax.random.PRNGKey(s)``; later resets without a
 seed continue the chain. The vector env seeds sub-env i with ``s + i`` (as Gymnasium's SyncVectorEnv does),
 so ``CactoVectorEnv(num_envs=N).reset(seed=s)`` matches N single envs reset with seeds s, s+1, ..., s+N-1,
-step for step, autoresets included.
+step for step, autoresets included (flags exactly; observations and rewards up to float32 rounding, since XLA
+may fuse the batched kernel differently from the single one).
 """
 
 from __future__ import annotations
@@ -143,7 +144,7 @@ class CactoEnv(gym.Env):
                 raise ValueError(f"options['x0'] contains NaN or inf: {x0}")
             self._state, obs = self._kernels.reset_from(self.params, jax.random.split(key)[0], jnp.asarray(x0))
         self._xs = [np.asarray(self._state.x)]
-        return np.asarray(obs, dtype=np.float32), {}
+        return np.array(obs, dtype=np.float32), {}
 
     def step(self, action):
         if self._state is None:
@@ -152,9 +153,19 @@ class CactoEnv(gym.Env):
         result = self._kernels.step(self.params, self._state, a)
         self._state = result.state
         self._xs.append(np.asarray(result.state.x))
-        obs = np.asarray(result.observation, dtype=np.float32)
+        obs = np.array(result.observation, dtype=np.float32)  # writable copy
         info = {"diverged": bool(result.diverged)}
         return obs, float(result.reward), bool(result.terminated), False, info
+
+    def __getstate__(self):
+        # jitted functions do not pickle; they are rebuilt (from the cache) on unpickling
+        state = self.__dict__.copy()
+        del state["_kernels"]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._kernels = _single_kernels(self.task)
 
     @property
     def state(self) -> np.ndarray | None:
@@ -212,7 +223,7 @@ class CactoVectorEnv(gym.vector.VectorEnv):
                 raise ValueError(f"seed must be an int or a list of {self.num_envs} ints, got {seed!r}")
         keys = jnp.stack([_key_from_seed(int(s)) for s in seeds])
         self._states, obs = self._kernels.reset(self.params, keys)
-        return np.asarray(obs, dtype=np.float32), {}
+        return np.array(obs, dtype=np.float32), {}
 
     def step(self, actions):
         if self._states is None:
@@ -220,20 +231,29 @@ class CactoVectorEnv(gym.vector.VectorEnv):
         a = _check_actions(actions, (self.num_envs, self.task.control_dim))
         result, final_obs = self._kernels.step(self.params, self._states, a)
         self._states = result.state
-        terminated = np.asarray(result.terminated)
+        terminated = np.array(result.terminated)
         infos = {
-            "diverged": np.asarray(result.diverged),
+            "diverged": np.array(result.diverged),
             "_diverged": np.ones(self.num_envs, dtype=bool),
-            "final_obs": np.asarray(final_obs, dtype=np.float32),
+            "final_obs": np.array(final_obs, dtype=np.float32),
             "_final_obs": terminated.copy(),
         }
         return (
-            np.asarray(result.observation, dtype=np.float32),
-            np.asarray(result.reward, dtype=np.float64),
+            np.array(result.observation, dtype=np.float32),
+            np.array(result.reward, dtype=np.float64),
             terminated,
             np.zeros(self.num_envs, dtype=bool),
             infos,
         )
+
+    def __getstate__(self):
+        state = self.__dict__.copy()
+        del state["_kernels"]
+        return state
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+        self._kernels = _vector_kernels(self.task)
 
     @property
     def states(self) -> np.ndarray | None:

@@ -1,0 +1,18 @@
+"""Shared test setup: keep torch to one thread, import the third-party task so every registry-wide test
+covers it, and expose the task ids."""
+
+import os
+
+os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+
+try:  # torch on a shared 2-core machine: one thread, or SB3/TorchRL run 6-10x slower
+    import torch
+
+    torch.set_num_threads(1)
+except ImportError:  # pragma: no cover
+    pass
+
+import cacto_envs  # noqa: E402,F401  (registers the Cacto* tasks)
+import tests.thirdparty.pendulum  # noqa: E402,F401  (registers ThirdPartyPendulum-v0 via register_task only)
+
+THIRD_PARTY_ID = "ThirdPartyPendulum-v0"
