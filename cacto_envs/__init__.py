@@ -10,8 +10,11 @@ from cacto_envs.registry import TaskSpec, list_tasks, make_task, register_task, 
 from cacto_envs.task import Task
 from cacto_envs.tasks.point_mass import PointMass, SingleIntegrator
 from cacto_envs.tasks.toy1d import Toy1D
+from cacto_envs.tasks.dubins_car import DubinsCar
+from cacto_envs.tasks.manipulator import Manipulator
+from cacto_envs.tasks.reacher import Reacher
 
-for _task in (PointMass, SingleIntegrator, Toy1D):
+for _task in (PointMass, SingleIntegrator, Toy1D, DubinsCar, Manipulator, Reacher):
     register_task(_task)
 del _task
 
@@ -25,4 +28,7 @@ __all__ = [
     "PointMass",
     "SingleIntegrator",
     "Toy1D",
+    "DubinsCar",
+    "Manipulator",
+    "Reacher",
 ]
