@@ -1,8 +1,8 @@
 """Pictures of a task and a trajectory (matplotlib, headless). Never imported by the core modules.
 
-``render_trajectory`` is what ``CactoEnv.render()`` returns in ``render_mode="rgb_array"``: for navigation
-tasks the obstacle ellipses, the goal and the path of the point the cost looks at; for other tasks every state
-component against time.
+``render_trajectory`` is what ``CactoEnv.render()`` returns in ``render_mode="rgb_array"``: for tasks with an
+MJCF model, MuJoCo's offscreen picture of the current state; for navigation tasks the obstacle ellipses, the goal
+and the path of the point the cost looks at; for other tasks every state component against time.
 """
 
 from __future__ import annotations
@@ -40,7 +40,14 @@ def draw_trajectory(ax, task: Task, params: Params, xs: np.ndarray, **line_kwarg
 
 
 def render_trajectory(task: Task, params: Params, xs: np.ndarray, size: tuple[int, int] = (480, 480)) -> np.ndarray:
-    """An RGB picture (uint8 [H, W, 3]) of the task and the trajectory xs [K, n]."""
+    """An RGB picture (uint8 [H, W, 3]) of the task and the trajectory xs [K, n].
+
+    Tasks with an MJCF model (a ``mjcf_asset`` class attribute) are drawn by MuJoCo at the last state.
+    """
+    if getattr(task, "mjcf_asset", None) and len(xs):
+        from cacto_envs.mujoco_render import render_mjcf
+
+        return render_mjcf(task, params, np.asarray(xs)[-1], size=size)
     dpi = 80
     fig = Figure(figsize=(size[0] / dpi, size[1] / dpi), dpi=dpi)
     canvas = FigureCanvasAgg(fig)
