@@ -77,7 +77,7 @@ def casadi_functions(task: Task, params: Params | None = None) -> CasadiTask:
 
     Returns:
       A :class:`CasadiTask`; the casadi Function names are ``<id>_dynamics`` etc. (id with non-word
-      characters replaced by ``_``).
+      characters replaced by ``_``, as CasADi requires).
 
     Raises:
       NotImplementedError: a hook uses a primitive the adapter does not support (e.g. ``lax.scan``); the message
@@ -88,7 +88,8 @@ def casadi_functions(task: Task, params: Params | None = None) -> CasadiTask:
         params = jax.tree_util.tree_map(_as_float64, params)
         x = np.zeros(task.state_dim)
         u = np.zeros(task.control_dim)
-        ident = re.sub(r"\W", "_", task.id)
+        ident = re.sub(r"_+", "_", re.sub(r"\W", "_", task.id)).strip("_") or "task"
+        ident = ident if ident[0].isalpha() else f"task_{ident}"
 
         def build(hook: str, fn: Callable, args: Sequence[np.ndarray], inputs: list[str], output: str):
             return _to_casadi(fn, args, name=f"{ident}_{hook}", label=f"{task.id} {hook}",

@@ -348,3 +348,4 @@ RULES["cumprod"] = _cumulative(lambda a, b: a * b)
 RULES["cummax"] = _cumulative(casadi.fmax)
 RULES["cummin"] = _cumulative(casadi.fmin)
 RULES["dot_general"] = _dot_general
+RULES["tile"] = lambda eqn, invals: np.tile(symbolic(invals[0]), tuple(eqn.params["reps"]))
