@@ -124,7 +124,8 @@ FUNCTIONS = {
         jax.nn.logsumexp(x)[None], jax.nn.relu(x), jnp.where(jnp.all(x > -5.0), x, 0.0),
     ]),
     "contractions": lambda x: jnp.concatenate([
-        (jnp.outer(x, x) @ x), jnp.einsum("bij,bj->bi", jnp.stack([jnp.outer(x, x), jnp.diag(x)]), jnp.stack([x, x])).ravel(),
+        (jnp.outer(x, x) @ x),
+        jnp.einsum("bij,bj->bi", jnp.stack([jnp.outer(x, x), jnp.diag(x)]), jnp.stack([x, x])).ravel(),
         jnp.dot(x, x)[None], (jnp.arange(3.0)[:, None] * x[None, :]).T.ravel(), jnp.kron(x[:2], x),
     ]),
 }

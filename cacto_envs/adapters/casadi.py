@@ -21,7 +21,8 @@ indices that depend on the inputs.
 
 Two known differences from JAX, both only in derivatives: ``stop_gradient`` is the identity (SX has no
 stop-gradient), and ``custom_jvp`` rules are ignored (CasADi differentiates the primal expression; the two
-agree wherever the primal is differentiable).
+agree wherever the primal is differentiable). And CasADi simplifies as it builds: ``x * 0`` is 0 and
+``x == x`` is 1 even where x is NaN, so a NaN does not always propagate as it does in JAX.
 """
 
 from __future__ import annotations
