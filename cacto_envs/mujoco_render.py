@@ -9,61 +9,191 @@ and renders it from the model's ``top`` camera with ``mujoco.Renderer``. Convent
   * navigation tasks (``task.navigation``) get their obstacle ellipses and goal, read from ``params.cost``,
     drawn as extra scene geoms (pictures only; the physics has no obstacles).
 
-OpenGL backend. MuJoCo picks its GL context class from the MUJOCO_GL variable when ``mujoco`` is imported.
-If the user has set MUJOCO_GL, it is used as is. Otherwise the first of EGL and OSMesa that can render is
-chosen (each is tried in a short subprocess, because PyOpenGL fixes its platform once per process), MUJOCO_GL
-is set to it, and -- when ``mujoco`` was imported earlier with the variable unset, i.e. bound to GLFW, which
-needs a display -- MuJoCo's context class is re-bound to the chosen backend. When neither works, a
-RuntimeError names both and says why each failed.
+Why a worker process. The OpenGL work runs in a child process (this file run as a script, importing only
+numpy and mujoco), never in the caller's process: headless GL on a machine without a GPU is Mesa, whose
+LLVM crashes the process when PyTorch's Triton (with its own LLVM) is imported after it -- which happens in
+any session that renders and then uses SB3 or TorchRL. The child also makes the backend choice clean:
+MuJoCo reads MUJOCO_GL once, at import, and PyOpenGL fixes its platform once per process.
+
+Backend choice: the user's MUJOCO_GL if set; otherwise EGL, then OSMesa -- the first with which a worker can
+render. When neither works, a RuntimeError names both and says why each failed. The caller's environment is
+not modified.
 """
 
 from __future__ import annotations
 
 import functools
-import importlib
 import os
 import pathlib
+import pickle
 import subprocess
 import sys
+import tempfile
+import weakref
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from cacto_envs.task import Params, Task
+if TYPE_CHECKING:  # keep this module's imports light: the worker runs it as a script
+    from cacto_envs.task import Params, Task
 
 ASSETS = pathlib.Path(__file__).parent / "assets"
 HEADLESS_BACKENDS = ("egl", "osmesa")
-
-_PROBE = """
-import mujoco
-model = mujoco.MjModel.from_xml_string('<mujoco><worldbody><geom type="sphere" size="1"/></worldbody></mujoco>')
-with mujoco.Renderer(model, 8, 8) as renderer:
-    renderer.update_scene(mujoco.MjData(model))
-    renderer.render()
-"""
+CAMERA = "top"
 
 OBSTACLE_RGBA = (0.55, 0.55, 0.55, 1.0)
 GOAL_RGBA = (0.17, 0.63, 0.17, 1.0)
 TRAIL_RGBA = (0.85, 0.33, 0.1, 0.9)
 
+_PROBE_XML = '<mujoco><worldbody><geom type="sphere" size="1"/></worldbody></mujoco>'
+_STARTUP_TIMEOUT_S = 120
+
+
+# ---- the worker (runs in the child process) ----------------------------------------------------------------
+
+
+def _render_request(mujoco, cache: dict, request: dict) -> np.ndarray:
+    """Render one request in the worker (models and renderers cached per (xml, width, height))."""
+    key = (request["xml"], request["width"], request["height"])
+    if key not in cache:
+        model = mujoco.MjModel.from_xml_path(request["xml"])
+        model.vis.global_.offwidth = max(model.vis.global_.offwidth, request["width"])
+        model.vis.global_.offheight = max(model.vis.global_.offheight, request["height"])
+        cache[key] = (model, mujoco.Renderer(model, height=request["height"], width=request["width"]))
+    model, renderer = cache[key]
+    data = mujoco.MjData(model)
+    data.qpos[:] = request["qpos"]
+    data.qvel[:] = request["qvel"]
+    for name, xy in request["mocap"].items():
+        data.mocap_pos[model.body_mocapid[model.body(name).id], :2] = xy
+    mujoco.mj_forward(model, data)
+    renderer.update_scene(data, camera=request["camera"])
+    scene = renderer.scene
+    for geom_type, size, pos, rgba in request["geoms"]:
+        if scene.ngeom < scene.maxgeom:
+            mujoco.mjv_initGeom(scene.geoms[scene.ngeom], getattr(mujoco.mjtGeom, geom_type), np.asarray(size),
+                                np.asarray(pos), np.eye(3).ravel(), np.asarray(rgba, dtype=np.float32))
+            scene.ngeom += 1
+    for width, start, end, rgba in request["segments"]:
+        if scene.ngeom < scene.maxgeom:
+            geom = scene.geoms[scene.ngeom]
+            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
+                                np.asarray(rgba, dtype=np.float32))
+            mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, width, np.asarray(start), np.asarray(end))
+            scene.ngeom += 1
+    return np.ascontiguousarray(renderer.render()[..., :3], dtype=np.uint8)
+
+
+def _serve() -> None:
+    """The worker loop: pickled requests on stdin, pickled replies on a private copy of stdout."""
+    replies = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)  # stray prints of GL drivers go to stderr, never into the replies
+    requests = sys.stdin.buffer
+
+    def reply(message) -> None:
+        pickle.dump(message, replies)
+        replies.flush()
+
+    try:
+        import mujoco
+
+        model = mujoco.MjModel.from_xml_string(_PROBE_XML)
+        with mujoco.Renderer(model, 8, 8) as probe:
+            probe.update_scene(mujoco.MjData(model))
+            probe.render()
+    except Exception as err:  # noqa: BLE001 -- reported to the parent, which raises
+        reply(("error", f"{type(err).__name__}: {err}"))
+        return
+    reply(("ready", os.environ.get("MUJOCO_GL", "")))
+    cache: dict = {}
+    while True:
+        try:
+            request = pickle.load(requests)
+        except EOFError:
+            break
+        if request is None:
+            break
+        try:
+            reply(("ok", _render_request(mujoco, cache, request)))
+        except Exception as err:  # noqa: BLE001
+            reply(("error", f"{type(err).__name__}: {err}"))
+    for _, renderer in cache.values():
+        renderer.close()
+
+
+# ---- the parent side -------------------------------------------------------------------------------------
+
+
+class _Worker:
+    """One render worker process with a given MUJOCO_GL backend."""
+
+    def __init__(self, backend: str):
+        env = {**os.environ, "MUJOCO_GL": backend}
+        if backend in HEADLESS_BACKENDS:
+            env.setdefault("PYOPENGL_PLATFORM", backend)
+        self._stderr = tempfile.TemporaryFile()
+        self._proc = subprocess.Popen(
+            [sys.executable, "-P", str(pathlib.Path(__file__).resolve()), "--serve"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, env=env,
+        )
+        self._finalizer = weakref.finalize(self, _stop, self._proc, self._stderr)
+        status, detail = self._receive()
+        if status != "ready":
+            self.close()
+            raise RuntimeError(detail)
+        self.backend = backend
+
+    def _receive(self):
+        try:
+            return pickle.load(self._proc.stdout)
+        except (EOFError, pickle.UnpicklingError):
+            self._proc.wait(timeout=_STARTUP_TIMEOUT_S)
+            self._stderr.seek(0)
+            lines = [ln for ln in self._stderr.read().decode(errors="replace").splitlines() if ln.strip()]
+            last = lines[-1] if lines else ""
+            return "error", f"the render worker exited with status {self._proc.returncode} {last}".strip()
+
+    def render(self, request: dict) -> np.ndarray:
+        if self._proc.poll() is not None:
+            raise RuntimeError("the render worker has exited")
+        pickle.dump(request, self._proc.stdin)
+        self._proc.stdin.flush()
+        status, payload = self._receive()
+        if status != "ok":
+            raise RuntimeError(f"MuJoCo rendering failed: {payload}")
+        return payload
+
+    def close(self) -> None:
+        self._finalizer()
+
+
+def _stop(proc: subprocess.Popen, stderr) -> None:
+    """Ask the worker to exit (close its stdin), then make sure it did."""
+    try:
+        if proc.stdin and not proc.stdin.closed:
+            proc.stdin.close()
+        proc.wait(timeout=10)
+    except (OSError, subprocess.TimeoutExpired):
+        proc.kill()
+        proc.wait()
+    finally:
+        if proc.stdout:
+            proc.stdout.close()
+        stderr.close()
+
 
 def _probe(backend: str) -> str | None:
-    """None when a subprocess can render with ``backend``, else the reason it could not."""
-    env = {**os.environ, "MUJOCO_GL": backend, "PYOPENGL_PLATFORM": backend}
+    """None when a worker can render with ``backend``, else the reason it could not."""
     try:
-        proc = subprocess.run(
-            [sys.executable, "-c", _PROBE], env=env, capture_output=True, text=True, timeout=120
-        )
-    except (OSError, subprocess.TimeoutExpired) as err:
-        return f"{type(err).__name__}: {err}"
-    if proc.returncode == 0:
-        return None
-    lines = [line for line in proc.stderr.strip().splitlines() if line.strip()]
-    return lines[-1] if lines else f"exit status {proc.returncode}"
+        _Worker(backend).close()
+    except (RuntimeError, OSError) as err:
+        return str(err)
+    return None
 
 
 @functools.cache
 def gl_backend() -> str:
-    """The OpenGL backend MuJoCo renders with in this process (chosen once; see the module docstring).
+    """The OpenGL backend the render workers use (chosen once per process; see the module docstring).
 
     Raises:
       RuntimeError: MUJOCO_GL is unset and neither EGL nor OSMesa can render here.
@@ -75,38 +205,17 @@ def gl_backend() -> str:
     for backend in HEADLESS_BACKENDS:
         reason = _probe(backend)
         if reason is None:
-            os.environ["MUJOCO_GL"] = backend
-            _bind_mujoco_context(backend)
             return backend
         reasons[backend] = reason
     detail = "; ".join(f"{name}: {why}" for name, why in reasons.items())
     raise RuntimeError(
         "MuJoCo offscreen rendering needs a headless OpenGL backend, and neither EGL nor OSMesa works here "
-        f"({detail}). Install an EGL driver (e.g. libegl1 with a GPU or Mesa) or OSMesa (libosmesa6), or set "
-        "MUJOCO_GL to a backend that works before importing mujoco."
+        f"({detail}). Install an EGL driver (a GPU driver, or Mesa's libegl1) or OSMesa (libosmesa6), or set "
+        "MUJOCO_GL to a backend that works."
     )
 
 
-def _bind_mujoco_context(backend: str) -> None:
-    """Make MuJoCo's Renderer use ``backend`` even if ``mujoco`` was imported before MUJOCO_GL was set."""
-    gl_context = sys.modules.get("mujoco.rendering.classic.gl_context")
-    if gl_context is None:  # mujoco not imported yet: it will read MUJOCO_GL itself
-        return
-    os.environ.setdefault("PYOPENGL_PLATFORM", backend)
-    context_class = importlib.import_module(f"mujoco.{backend}").GLContext
-    if getattr(gl_context, "GLContext", None) is not context_class:
-        gl_context.GLContext = context_class
-
-
-def _mujoco():
-    """``import mujoco`` after the GL backend is settled."""
-    gl_backend()
-    import mujoco
-
-    return mujoco
-
-
-def load_model(task: Task):
+def load_model(task: "Task"):
     """The task's MJCF model (``mujoco.MjModel``), compiled from cacto_envs/assets/<task.mjcf_asset>."""
     asset = getattr(task, "mjcf_asset", None)
     if not asset:
@@ -116,100 +225,66 @@ def load_model(task: Task):
     return mujoco.MjModel.from_xml_path(str(ASSETS / asset))
 
 
-def pose_model(task: Task, params: Params, model, x):
-    """A ``mujoco.MjData`` of ``model`` posed at the task state x (qpos, qvel, markers), after mj_forward."""
-    import mujoco
-
-    x = np.asarray(x, dtype=np.float64)
-    data = mujoco.MjData(model)
-    data.qpos[:] = x[: model.nq]
-    data.qvel[:] = x[model.nq : model.nq + model.nv]
-    markers = getattr(task, "mjcf_markers", None)
-    if markers is not None:
-        for name, xy in markers(x, params).items():
-            mocap_id = model.body_mocapid[model.body(name).id]
-            data.mocap_pos[mocap_id, :2] = np.asarray(xy, dtype=np.float64)
-    mujoco.mj_forward(model, data)
-    return data
-
-
-def _add_geom(mujoco, scene, geom_type, size, pos, rgba) -> None:
-    if scene.ngeom >= scene.maxgeom:
-        return
-    mujoco.mjv_initGeom(
-        scene.geoms[scene.ngeom],
-        geom_type,
-        np.asarray(size, dtype=np.float64),
-        np.asarray(pos, dtype=np.float64),
-        np.eye(3).ravel(),
-        np.asarray(rgba, dtype=np.float32),
-    )
-    scene.ngeom += 1
-
-
-def _add_navigation_field(mujoco, scene, cost, scale: float) -> None:
-    """Obstacle ellipses (flat ellipsoids below the arm) and the goal (a sphere) as scene geoms."""
-    for (xc, yc), (a, b) in zip(np.asarray(cost.obstacle_centers), np.asarray(cost.obstacle_axes)):
-        _add_geom(mujoco, scene, mujoco.mjtGeom.mjGEOM_ELLIPSOID, (a / 2, b / 2, 0.01 * scale),
-                  (xc, yc, -0.05 * scale), OBSTACLE_RGBA)
-    gx, gy = np.asarray(cost.goal)
-    _add_geom(mujoco, scene, mujoco.mjtGeom.mjGEOM_SPHERE, (0.03 * scale,) * 3, (gx, gy, 0.02 * scale), GOAL_RGBA)
-
-
-def _add_trail(mujoco, scene, points: np.ndarray, width: float) -> None:
-    """A polyline through points [K, 2] (e.g. the path of the end-effector)."""
-    for p, q in zip(points[:-1], points[1:]):
-        if scene.ngeom >= scene.maxgeom:
-            return
-        geom = scene.geoms[scene.ngeom]
-        mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
-                            np.asarray(TRAIL_RGBA, dtype=np.float32))
-        mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, width, np.array([p[0], p[1], 0.0]),
-                             np.array([q[0], q[1], 0.0]))
-        scene.ngeom += 1
+def _navigation_geoms(cost, scale: float) -> list:
+    """Obstacle ellipses (flat ellipsoids below the arm) and the goal (a sphere) as extra scene geoms."""
+    geoms = []
+    centers = np.asarray(cost.obstacle_centers, dtype=np.float64)
+    axes = np.asarray(cost.obstacle_axes, dtype=np.float64)
+    for (xc, yc), (a, b) in zip(centers, axes):
+        geoms.append(("mjGEOM_ELLIPSOID", (a / 2, b / 2, 0.01 * scale), (xc, yc, -0.05 * scale), OBSTACLE_RGBA))
+    gx, gy = np.asarray(cost.goal, dtype=np.float64)
+    geoms.append(("mjGEOM_SPHERE", (0.03 * scale,) * 3, (gx, gy, 0.02 * scale), GOAL_RGBA))
+    return geoms
 
 
 class MjcfRenderer:
-    """A reusable offscreen renderer of one task's MJCF model (keeps the GL context between frames).
+    """A reusable offscreen renderer of one task's MJCF model (one worker process, kept between frames).
 
-    ``render_mjcf`` builds one per picture; hold one of these (and ``close()`` it, or use ``with``) to draw many
-    frames of the same task quickly.
+    ``render_mjcf`` builds one per picture (about a second, mostly the worker's start); hold one of these --
+    and ``close()`` it, or use ``with`` -- to draw many frames quickly.
 
     Args:
       task: a task with an ``mjcf_asset``.
       size: (width, height) in pixels.
+
+    Raises:
+      RuntimeError: no headless OpenGL backend works (see :func:`gl_backend`).
     """
 
-    def __init__(self, task: Task, size: tuple[int, int] = (480, 480)):
-        mujoco = _mujoco()
+    def __init__(self, task: "Task", size: tuple[int, int] = (480, 480)):
         self.task = task
-        width, height = int(size[0]), int(size[1])
+        self.width, self.height = int(size[0]), int(size[1])
         self.model = load_model(task)
-        self.model.vis.global_.offwidth = max(self.model.vis.global_.offwidth, width)
-        self.model.vis.global_.offheight = max(self.model.vis.global_.offheight, height)
-        self._renderer = mujoco.Renderer(self.model, height=height, width=width)
+        self._xml = str(ASSETS / task.mjcf_asset)
+        self._worker = _Worker(gl_backend())
 
-    def render(self, params: Params, x, trail=None) -> np.ndarray:
+    def render(self, params: "Params", x, trail=None) -> np.ndarray:
         """The picture (uint8 [H, W, 3]) of the model posed at state x; see :func:`render_mjcf`."""
-        import mujoco
-
-        task, renderer = self.task, self._renderer
-        data = pose_model(task, params, self.model, x)
-        scale = float(self.model.stat.extent)
-        renderer.update_scene(data, camera="top")
+        task, model = self.task, self.model
+        x = np.asarray(x, dtype=np.float64)
+        markers = getattr(task, "mjcf_markers", None)
+        mocap = {} if markers is None else {k: np.asarray(v, np.float64) for k, v in markers(x, params).items()}
+        scale = float(model.stat.extent)
+        geoms, segments = [], []
         if task.navigation:
-            _add_navigation_field(mujoco, renderer.scene, params.cost, scale)
+            geoms = _navigation_geoms(params.cost, scale)
             if trail is not None and len(trail) > 1:
                 import jax
 
-                points = np.asarray(jax.vmap(lambda s: task.position(s, params))(np.asarray(trail)))
-                _add_trail(mujoco, renderer.scene, points, 0.005 * scale)
-        image = renderer.render()
-        return np.ascontiguousarray(image[..., :3], dtype=np.uint8)
+                points = np.asarray(jax.vmap(lambda s: task.position(s, params))(np.asarray(trail)), np.float64)
+                width = 0.005 * scale
+                segments = [(width, np.append(p, 0.0), np.append(q, 0.0), TRAIL_RGBA)
+                            for p, q in zip(points[:-1], points[1:])]
+        request = {
+            "xml": self._xml, "width": self.width, "height": self.height, "camera": CAMERA,
+            "qpos": x[: model.nq], "qvel": x[model.nq : model.nq + model.nv], "mocap": mocap,
+            "geoms": geoms, "segments": segments,
+        }
+        return self._worker.render(request)
 
     def close(self) -> None:
-        """Free the GL context."""
-        self._renderer.close()
+        """Stop the worker process."""
+        self._worker.close()
 
     def __enter__(self) -> "MjcfRenderer":
         return self
@@ -218,9 +293,7 @@ class MjcfRenderer:
         self.close()
 
 
-def render_mjcf(
-    task: Task, params: Params, x, size: tuple[int, int] = (480, 480), trail=None
-) -> np.ndarray:
+def render_mjcf(task: "Task", params: "Params", x, size: tuple[int, int] = (480, 480), trail=None) -> np.ndarray:
     """An RGB picture (uint8 [H, W, 3]) of the task's MJCF model posed at state x, seen from above.
 
     Args:
@@ -235,3 +308,7 @@ def render_mjcf(
     """
     with MjcfRenderer(task, size) as renderer:
         return renderer.render(params, x, trail=trail)
+
+
+if __name__ == "__main__" and sys.argv[1:] == ["--serve"]:
+    _serve()
