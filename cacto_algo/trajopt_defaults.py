@@ -1,0 +1,24 @@
+"""Calibrated iLQR iteration budgets per task (CACTO-BIC section IV-A). GENERATED: edit with
+`python -m cacto_algo.trajopt.calibration --task ID --write`, not by hand.
+
+naive: the 99th percentile of the iterations to converge from the naive (zero) warm start, cap 1000;
+actor: the 50th percentile of the same run (the budget once the actor provides the warm starts).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class IterationBudget:
+    """max_iter for the naive warm start (p99) and for actor warm starts (p50), and how it was measured."""
+
+    naive: int
+    actor: int
+    n_starts: int
+    dtype: str
+    converged_fraction: float
+
+
+ILQR_ITERATION_BUDGETS: dict[str, IterationBudget] = {}
