@@ -19,13 +19,24 @@ from cacto_envs.task import Task
 TASK_IDS = cacto_envs.list_tasks()
 
 
-def _central_difference(f, z, eps):
-    """Jacobian of f at z by central differences, shape f(z).shape + z.shape (z is 1-D)."""
-    columns = []
-    for i in range(z.shape[0]):
-        dz = jnp.zeros_like(z).at[i].set(eps)
-        columns.append((f(z + dz) - f(z - dz)) / (2 * eps))
-    return jnp.stack(columns, axis=-1)
+def _central_difference(f, argnum: int, eps: float):
+    """A function giving the Jacobian of f(x, u) w.r.t. argument ``argnum`` by central differences
+    (all 2 d perturbations in one vmap), shape f.shape + z.shape."""
+
+    def jac(x, u):
+        args = [x, u]
+        z = args[argnum]
+        basis = eps * jnp.eye(z.shape[0], dtype=z.dtype)
+
+        def shifted(dz):
+            moved = list(args)
+            moved[argnum] = z + dz
+            return f(*moved)
+
+        plus, minus = jax.vmap(shifted)(basis), jax.vmap(shifted)(-basis)
+        return jnp.moveaxis((plus - minus) / (2 * eps), 0, -1)
+
+    return jax.jit(jac)
 
 
 def _random_point(task, params, key):
@@ -43,19 +54,21 @@ def test_gradients_match_central_differences_float64(task_id):
     with jax.enable_x64(True):
         task = cacto_envs.make_task(task_id)
         params = task.default_params()
+        checks = {
+            "dynamics/dx": (lambda x, u: task.dynamics(x, u, params), 0),
+            "dynamics/du": (lambda x, u: task.dynamics(x, u, params), 1),
+            "running/dx": (lambda x, u: task.running_cost(x, u, params), 0),
+            "running/du": (lambda x, u: task.running_cost(x, u, params), 1),
+            "terminal/dx": (lambda x, u: task.terminal_cost(x, params), 0),
+        }
+        jitted = {name: jax.jit(jax.jacfwd(f, argnums=a)) for name, (f, a) in checks.items()}
+        numeric_fns = {name: _central_difference(f, a, eps=1e-6) for name, (f, a) in checks.items()}
         for seed in range(3):
             x, u = _random_point(task, params, jax.random.PRNGKey(seed))
-            checks = {
-                "dynamics/dx": (lambda z: task.dynamics(z, u, params), x),
-                "dynamics/du": (lambda z: task.dynamics(x, z, params), u),
-                "running/dx": (lambda z: task.running_cost(z, u, params), x),
-                "running/du": (lambda z: task.running_cost(x, z, params), u),
-                "terminal/dx": (lambda z: task.terminal_cost(z, params), x),
-            }
-            for name, (f, z) in checks.items():
-                assert z.dtype == jnp.float64
-                analytic = jax.jacfwd(f)(z)
-                numeric = _central_difference(f, z, eps=1e-6)
+            for name, (f, argnum) in checks.items():
+                analytic = jitted[name](x, u)
+                numeric = numeric_fns[name](x, u)
+                assert x.dtype == jnp.float64 and u.dtype == jnp.float64
                 scale = 1.0 + float(jnp.max(jnp.abs(numeric)))
                 np.testing.assert_allclose(analytic, numeric, rtol=1e-6, atol=1e-6 * scale, err_msg=f"{task_id} {name}")
 
@@ -207,7 +220,7 @@ def test_unknown_ids_list_close_ones():
         cacto_envs.make_task("CactoPointMas-v0")
     with pytest.raises(ValueError, match="already registered"):
         cacto_envs.register_task(cacto_envs.PointMass)
-    with pytest.raises(ValueError, match="render_mode"):
+    with pytest.warns(UserWarning, match="render_mode"), pytest.raises(ValueError, match="render_mode"):
         gym.make("CactoPointMass-v0", render_mode="ansi")
 
 
