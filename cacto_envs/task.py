@@ -49,6 +49,9 @@ class Task(abc.ABC):
     #: Tasks whose cost looks at a 2-D point in the CACTO obstacle field set this to True and implement
     #: :meth:`position`; render.py then draws obstacles, goal and the point's path.
     navigation: ClassVar[bool] = False
+    #: Tasks with an MJCF model of their own (cacto_envs/assets/<name>) set this; render.py then draws the state
+    #: with MuJoCo (see cacto_envs/mujoco_render.py for the qpos/qvel convention).
+    mjcf_asset: ClassVar[str | None] = None
 
     # ---- the hooks -------------------------------------------------------------------------------------
     @abc.abstractmethod

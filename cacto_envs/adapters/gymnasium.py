@@ -124,6 +124,7 @@ class CactoEnv(gym.Env):
         self._kernels = _single_kernels(self.task)
         self._state: functional.EpisodeState | None = None
         self._xs: list[np.ndarray] = []
+        self._mjcf_renderer = None
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
         super().reset(seed=seed)
@@ -161,6 +162,7 @@ class CactoEnv(gym.Env):
         # jitted functions do not pickle; they are rebuilt (from the cache) on unpickling
         state = self.__dict__.copy()
         del state["_kernels"]
+        state["_mjcf_renderer"] = None  # a worker process: a clone starts its own on demand
         return state
 
     def __setstate__(self, state):
@@ -175,10 +177,24 @@ class CactoEnv(gym.Env):
     def render(self):
         if self.render_mode != "rgb_array":
             return None
+        xs = np.stack(self._xs) if self._xs else np.zeros((0, self.task.state_dim))
+        if self.task.mjcf_asset and len(xs):
+            # one MuJoCo render worker per env, kept between frames (starting one costs about a second)
+            if self._mjcf_renderer is None:
+                from cacto_envs.mujoco_render import MjcfRenderer
+
+                self._mjcf_renderer = MjcfRenderer(self.task)
+            trail = xs if self.task.navigation else None
+            return self._mjcf_renderer.render(self.params, xs[-1], trail=trail)
         from cacto_envs import render  # matplotlib stays out of the core import
 
-        xs = np.stack(self._xs) if self._xs else np.zeros((0, self.task.state_dim))
         return render.render_trajectory(self.task, self.params, xs)
+
+    def close(self):
+        if self._mjcf_renderer is not None:
+            self._mjcf_renderer.close()
+            self._mjcf_renderer = None
+        super().close()
 
 
 class CactoVectorEnv(gym.vector.VectorEnv):

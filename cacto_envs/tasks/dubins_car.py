@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 
 from cacto_envs import costs
-from cacto_envs.task import Task, rejection_sample
+from cacto_envs.task import rejection_sample
+from cacto_envs.tasks.navigation import NavigationTask
 
 
 @jax.tree_util.register_dataclass
@@ -27,7 +28,7 @@ class DubinsCarParams:
 
 
 @dataclasses.dataclass(frozen=True)
-class DubinsCar(Task):
+class DubinsCar(NavigationTask):
     """CactoDubinsCar-v0: a car with heading, speed and acceleration, steered by turn rate and jerk.
 
     The second system of CACTO-BIC. The cost looks at the car's position p = (x, y) through the shared
@@ -66,8 +67,6 @@ class DubinsCar(Task):
     Version history: v0 -- the numbers of the authors' JAX code (reference/tasks.md), except theta at reset:
     uniform on [-pi, pi] (their code drew only sin(theta) >= 0).
     """
-
-    navigation = True
 
     id: str = "CactoDubinsCar-v0"
     state_dim: int = 6
@@ -110,19 +109,6 @@ class DubinsCar(Task):
     def observation(self, x, params):
         del params
         return jnp.concatenate([x[:2], jnp.stack([jnp.cos(x[2]), jnp.sin(x[2])]), x[3:]])
-
-    def running_cost(self, x, u, params):
-        return costs.navigation_running_cost(self.position(x, params), u, params.u_max, params.cost)
-
-    def terminal_cost(self, x, params):
-        return costs.navigation_state_cost(self.position(x, params), params.cost)
-
-    def is_feasible(self, x, params):
-        c = params.cost
-        return costs.outside_obstacles(self.position(x, params), c.obstacle_centers, c.obstacle_axes)
-
-    def control_bounds(self, params):
-        return -params.u_max, params.u_max
 
     def sample_initial_state(self, key, params):
         def draw(k):

@@ -10,7 +10,8 @@ import jax
 import jax.numpy as jnp
 
 from cacto_envs import costs
-from cacto_envs.task import Task, rejection_sample
+from cacto_envs.task import rejection_sample
+from cacto_envs.tasks.navigation import NavigationTask
 from cacto_envs.tasks import planar_arm
 
 MANIPULATOR_GOAL = (-20.0, 0.0)
@@ -33,7 +34,7 @@ class ManipulatorParams:
 
 
 @dataclasses.dataclass(frozen=True)
-class Manipulator(Task):
+class Manipulator(NavigationTask):
     """CactoManipulator-v0: a 3-link planar arm whose end-effector must reach the goal around three ellipses.
 
     Three revolute joints about z, base fixed at (-7, 0); each link 10 m long, 0.5 kg, centre of mass at its
@@ -69,7 +70,6 @@ class Manipulator(Task):
     JAX code used 6 for this arm).
     """
 
-    navigation = True
     mjcf_asset: ClassVar[str | None] = "manipulator.xml"
 
     id: str = "CactoManipulator-v0"
@@ -101,19 +101,6 @@ class Manipulator(Task):
 
     def position(self, x, params):
         return planar_arm.end_effector(params.arm, x[:3])
-
-    def running_cost(self, x, u, params):
-        return costs.navigation_running_cost(self.position(x, params), u, params.u_max, params.cost)
-
-    def terminal_cost(self, x, params):
-        return costs.navigation_state_cost(self.position(x, params), params.cost)
-
-    def is_feasible(self, x, params):
-        c = params.cost
-        return costs.outside_obstacles(self.position(x, params), c.obstacle_centers, c.obstacle_axes)
-
-    def control_bounds(self, params):
-        return -params.u_max, params.u_max
 
     def sample_initial_state(self, key, params):
         def draw(k):

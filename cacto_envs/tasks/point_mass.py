@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 
 from cacto_envs import costs
-from cacto_envs.task import Task, rejection_sample
+from cacto_envs.task import rejection_sample
+from cacto_envs.tasks.navigation import NavigationTask
 
 
 @jax.tree_util.register_dataclass
@@ -27,10 +28,8 @@ class PointMassParams:
 
 
 @dataclasses.dataclass(frozen=True)
-class _NavigationPointTask(Task):
-    """Shared parts of the two point masses: p = x[:2], the navigation cost, obstacle feasibility."""
-
-    navigation = True
+class _NavigationPointTask(NavigationTask):
+    """Shared parts of the two point masses: p = x[:2] and the start position range."""
 
     u_max: float = 2.0
     position_range: float = 15.0  # p ~ U[-position_range, position_range]^2 at reset
@@ -41,19 +40,6 @@ class _NavigationPointTask(Task):
     def position(self, x, params):
         del params
         return x[:2]
-
-    def running_cost(self, x, u, params):
-        return costs.navigation_running_cost(self.position(x, params), u, params.u_max, params.cost)
-
-    def terminal_cost(self, x, params):
-        return costs.navigation_state_cost(self.position(x, params), params.cost)
-
-    def is_feasible(self, x, params):
-        c = params.cost
-        return costs.outside_obstacles(self.position(x, params), c.obstacle_centers, c.obstacle_axes)
-
-    def control_bounds(self, params):
-        return -params.u_max, params.u_max
 
     def _sample_position(self, key):
         r = self.position_range
