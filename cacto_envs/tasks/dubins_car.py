@@ -110,6 +110,12 @@ class DubinsCar(NavigationTask):
         del params
         return jnp.concatenate([x[:2], jnp.stack([jnp.cos(x[2]), jnp.sin(x[2])]), x[3:]])
 
+    def rest_state_at(self, p, key, params):
+        """At p with zero speed and acceleration, t = 0, heading theta ~ U[-pi, pi] drawn with ``key``."""
+        del params
+        theta = jax.random.uniform(key, (), minval=-jnp.pi, maxval=jnp.pi)
+        return jnp.concatenate([jnp.asarray(p, float), jnp.stack([theta]), jnp.zeros(3)])
+
     def sample_initial_state(self, key, params):
         def draw(k):
             k_p, k_theta, k_v, k_a = jax.random.split(k, 4)

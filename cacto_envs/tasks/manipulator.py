@@ -102,6 +102,12 @@ class Manipulator(NavigationTask):
     def position(self, x, params):
         return planar_arm.end_effector(params.arm, x[:3])
 
+    def rest_state_at(self, p, key, params):
+        """Joint angles from :func:`manipulator_ik` (the equal-bend branch), zero velocities, t = 0."""
+        del key
+        q = manipulator_ik(self, params, jnp.reshape(p, (1, 2)))[0]
+        return jnp.concatenate([q, jnp.zeros(4, q.dtype)])
+
     def sample_initial_state(self, key, params):
         def draw(k):
             k_q, k_qd = jax.random.split(k)

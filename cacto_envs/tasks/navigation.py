@@ -39,3 +39,11 @@ class NavigationTask(Task):
 
     def control_bounds(self, params):
         return -params.u_max, params.u_max
+
+    def rest_state_at(self, p, key, params):
+        """A state at rest (zero velocities, t = 0) whose :meth:`position` is the 2-D point p.
+
+        The evaluation protocol's start states (the Hard Region grid) are built with it. Components the grid does
+        not fix (the car's heading) are drawn with ``key``. Subclasses implement it.
+        """
+        raise NotImplementedError(f"{type(self).__name__} does not implement rest_state_at")

@@ -41,6 +41,10 @@ class _NavigationPointTask(NavigationTask):
         del params
         return x[:2]
 
+    def rest_state_at(self, p, key, params):
+        del key, params
+        return jnp.zeros(self.state_dim, dtype=jnp.result_type(p, float)).at[:2].set(p)
+
     def _sample_position(self, key):
         r = self.position_range
         return jax.random.uniform(key, (2,), minval=-r, maxval=r)
