@@ -1,7 +1,8 @@
 """The ``cacto`` command line: ``cacto list``, ``cacto demo``.
 
     cacto list                      # the registered tasks and their sizes
-    cacto demo [--out out/demo]     # roll out every task from sampled starts, print costs, save a picture
+    cacto demo [--out out/demo]     # roll out every task, print costs, save a picture; then iLQR from the
+                                    # naive warm start on CactoPointMass-v0's Hard Region grid (the TO baseline)
 """
 
 from __future__ import annotations
@@ -78,12 +79,64 @@ def _cmd_demo(args: argparse.Namespace) -> int:
     fig.tight_layout()
     picture = out / "demo.png"
     fig.savefig(picture)
-    (out / "demo.json").write_text(json.dumps(summary, indent=2))
     print(f"{'task':<28} {'cost (zero u)':>14} {'cost (random u)':>16}")
     for task_id, row in summary.items():
         print(f"{task_id:<28} {row['mean_cost_zero_controls']:>14.3f} {row['mean_cost_random_controls']:>16.3f}")
+    if args.to_task:
+        summary["trajopt"] = _demo_trajopt(args.to_task, out)
+    (out / "demo.json").write_text(json.dumps(summary, indent=2))
     print(f"wrote {picture} and {out / 'demo.json'}")
     return 0
+
+
+def _demo_trajopt(task_id: str, out: Path) -> dict:
+    """iLQR from the naive (zero) warm start on the Hard Region grid: the baseline every learned warm start
+    must beat. Prints the protocol's metric (mean TO cost over the feasible grid) and draws the solutions."""
+    import jax
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    import cacto_envs
+    from cacto_algo import trajopt
+    from cacto_algo.evaluate import hard_region_grid
+    from cacto_envs import render
+
+    task = cacto_envs.make_task(task_id)
+    params = task.default_params()
+    grid = hard_region_grid(task, params)
+    print(f"iLQR on {task_id}: {grid.x0s.shape[0]} feasible Hard Region start states "
+          f"({grid.n_skipped} skipped), naive warm start ...", flush=True)
+    start = time.perf_counter()
+    sol = jax.block_until_ready(trajopt.solve_batch(task, grid.x0s, params=params))
+    seconds = time.perf_counter() - start
+    cost, success = np.asarray(sol.cost), np.asarray(sol.success)
+    result = {
+        "task": task_id,
+        "problems": int(cost.size),
+        "skipped": grid.n_skipped,
+        "mean_to_cost": float(cost.mean()),
+        "success_rate": float(success.mean()),
+        "median_iterations": float(np.median(np.asarray(sol.iterations))),
+        "seconds_including_compilation": seconds,
+    }
+    print(f"  mean TO cost {result['mean_to_cost']:.3f}, success {result['success_rate']:.0%}, "
+          f"median iterations {result['median_iterations']:.0f}, {seconds:.1f} s (compilation included)")
+    fig = Figure(figsize=(6, 6), dpi=100)
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    if task.navigation:
+        render.draw_navigation_field(ax, params.cost)
+        ax.set_aspect("equal")
+        ax.set_xlim(-20, 20)
+        ax.set_ylim(-20, 20)
+    for xs in np.asarray(sol.xs):
+        render.draw_trajectory(ax, task, params, xs, linewidth=0.7)
+    ax.set_title(f"{task_id}: iLQR from zero warm starts, Hard Region grid\nmean TO cost {cost.mean():.2f}")
+    fig.tight_layout()
+    path = out / f"trajopt_{task_id}.png"
+    fig.savefig(path)
+    print(f"  wrote {path}")
+    return result
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -95,6 +148,8 @@ def build_parser() -> argparse.ArgumentParser:
     demo.add_argument("--tasks", nargs="*", help="task ids (default: every built-in Cacto* task)")
     demo.add_argument("--starts", type=int, default=16)
     demo.add_argument("--seed", type=int, default=0)
+    demo.add_argument("--to-task", default="CactoPointMass-v0",
+                      help="also solve TO (iLQR, naive warm start) on this task's Hard Region grid ('' to skip)")
     demo.set_defaults(func=_cmd_demo)
     return parser
 
