@@ -12,8 +12,10 @@ import math
 
 WarmStart = str  # "naive" (zero controls) or "actor" (a rollout of the current policy)
 
-#: The step sizes the iLQR line search tries at once: 1, 1/2, ..., 1/128.
-DEFAULT_STEP_SIZES = tuple(0.5**i for i in range(8))
+#: The step sizes the iLQR line search tries at once: 8 log-spaced from 1 down to 10^-3.5. The Newton step of
+#: the navigation costs often overshoots by 10-1000x (the soft (u/u_max)^8 wall, clipped negative curvature);
+#: with halvings down to 1/128 only, 80% of the point-mass problems stalled far from a minimum.
+DEFAULT_STEP_SIZES = tuple(10.0 ** (-0.5 * i) for i in range(8))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,15 +47,16 @@ class ILQRConfig:
       compact: move the still-running problems to a smaller batch as others stop (speed only: a problem's
         arithmetic does not depend on its batch).
       compact_every: iterations between two checks of the running count (each check syncs with the host).
-      compact_factor: compact once the running problems fit a bucket this many times smaller.
+      compact_factor: compact once the running problems fit a bucket this many times smaller. Buckets are
+        16 * 2^k and 24 * 2^k problems (per device), so each size is compiled once and reused.
       min_bucket: the smallest batch compaction goes down to.
       unroll: the ``unroll`` of the scans over time (a speed knob only).
     """
 
     max_iter: int = 200
-    cost_rtol: float = 1e-6
+    cost_rtol: float = 1e-5
     grad_tol: float = 1e-5
-    hessian_eps: float = 1e-6
+    hessian_eps: float = 1e-3
     step_sizes: tuple[float, ...] = DEFAULT_STEP_SIZES
     control_limited: bool = False
     box_qp_iters: int = 6
@@ -61,8 +64,8 @@ class ILQRConfig:
     require_convergence: bool = True
     exploit_sparsity: bool = True
     compact: bool = True
-    compact_every: int = 8
-    compact_factor: int = 4
+    compact_every: int = 4
+    compact_factor: float = 1.5
     min_bucket: int = 16
     unroll: int = 1
 
@@ -71,8 +74,8 @@ class ILQRConfig:
             raise ValueError(f"max_iter must be >= 0, got {self.max_iter}")
         if not self.step_sizes or any(a <= 0 for a in self.step_sizes):
             raise ValueError(f"step_sizes must be a non-empty tuple of positive numbers, got {self.step_sizes}")
-        if self.compact_every < 1 or self.compact_factor < 2 or self.min_bucket < 1:
-            raise ValueError("compact_every >= 1, compact_factor >= 2 and min_bucket >= 1 are required")
+        if self.compact_every < 1 or self.compact_factor < 1.25 or self.min_bucket < 1:
+            raise ValueError("compact_every >= 1, compact_factor >= 1.25 and min_bucket >= 1 are required")
         if self.hessian_eps <= 0:
             raise ValueError(f"hessian_eps must be > 0, got {self.hessian_eps}")
         object.__setattr__(self, "step_sizes", tuple(float(a) for a in self.step_sizes))

@@ -51,7 +51,16 @@ def ellipse_values(p: jax.Array, centers: jax.Array, axes: jax.Array) -> jax.Arr
 
 def obstacle_cost(p: jax.Array, centers: jax.Array, axes: jax.Array, sharpness: float = 50.0) -> jax.Array:
     """sum_k softplus_50(1 - e_k(p)): ~0 outside every ellipse, growing linearly with depth inside."""
-    return jnp.sum(softplus(1.0 - ellipse_values(p, centers, axes), sharpness))
+    # Written on scalars and unrolled over the (static, few) ellipses rather than vectorized over them and
+    # summed with jnp.sum: XLA's CPU backend does not vectorize exp/log inside reductions, which made this
+    # cost and its derivatives 3-7x slower under vmap (measured; the values are the same).
+    px, py = p[0], p[1]
+    total = jnp.zeros((), p.dtype)
+    for k in range(centers.shape[0]):
+        dx = (px - centers[k, 0]) / (0.5 * axes[k, 0])
+        dy = (py - centers[k, 1]) / (0.5 * axes[k, 1])
+        total = total + softplus(1.0 - (dx * dx + dy * dy), sharpness)
+    return total
 
 
 def outside_obstacles(p: jax.Array, centers: jax.Array, axes: jax.Array) -> jax.Array:
@@ -61,8 +70,8 @@ def outside_obstacles(p: jax.Array, centers: jax.Array, axes: jax.Array) -> jax.
 
 def goal_valley(p: jax.Array, goal: jax.Array, sharpness: float = 5.0) -> jax.Array:
     """peak(p) = softplus_5(-s(p)): a narrow bonus centred on the goal (0.2627 there, ~0 far away)."""
-    d = p - goal
-    s = jnp.sum(jnp.sqrt(d**2 + _VALLEY_EPS)) - 0.2 - 2.0 * jnp.sqrt(_VALLEY_EPS)
+    dx, dy = p[0] - goal[0], p[1] - goal[1]  # on scalars: see obstacle_cost
+    s = jnp.sqrt(dx * dx + _VALLEY_EPS) + jnp.sqrt(dy * dy + _VALLEY_EPS) - 0.2 - 2.0 * jnp.sqrt(_VALLEY_EPS)
     return softplus(-s, sharpness)
 
 

@@ -30,6 +30,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
+import logging
+import time
 import warnings
 
 import jax
@@ -40,6 +42,8 @@ from cacto_algo.config import ILQRConfig
 from cacto_algo.trajopt import derivatives, lqr, sharding
 from cacto_algo.trajopt.rollout import Rollout, line_search, rollout
 from cacto_envs.task import Params, Task
+
+_log = logging.getLogger(__name__)
 
 
 @jax.tree_util.register_dataclass
@@ -73,7 +77,7 @@ class ILQRSolution:
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class LoopState:
-    """The solver state of a bucket of problems (batch axis last); ``it`` and ``structure_ok`` are shared."""
+    """The solver state of a bucket of problems (batch axis last); the iteration counter ``it`` is shared."""
 
     xs: jax.Array  # [T+1, n, B]
     us: jax.Array  # [T, m, B]
@@ -86,7 +90,6 @@ class LoopState:
     iterations: jax.Array  # [B] int32
     history: jax.Array  # [max_iter + 1, B]
     it: jax.Array  # scalar int32, the next iteration's index
-    structure_ok: jax.Array  # scalar bool
 
 
 def _bounds(task: Task, params: Params, config: ILQRConfig, dtype):
@@ -123,13 +126,12 @@ def _init(task: Task, config: ILQRConfig, params: Params, x0s: jax.Array, us0: j
         iterations=jnp.zeros((n_b,), jnp.int32),
         history=jnp.full((config.max_iter + 1, n_b), jnp.nan, x0s.dtype).at[0].set(r.cost),
         it=jnp.zeros((), jnp.int32),
-        structure_ok=jnp.asarray(True),
     )
 
 
 def _iteration(task: Task, config: ILQRConfig, structure, params: Params, s: LoopState) -> LoopState:
     """One masked iteration of the whole bucket (see the module docstring)."""
-    lin, ok = derivatives.linearize(task, params, s.xs, s.us, config.hessian_eps, structure)
+    lin = derivatives.linearize(task, params, s.xs, s.us, config.hessian_eps, structure)
     bounds = _bounds(task, params, config, s.xs.dtype)
     bw = lqr.backward_pass(lin, s.us, config.hessian_eps, bounds, config.box_qp_iters, config.unroll)
     cand = line_search(task, params, Rollout(s.xs, s.us, s.cost), bw.K, bw.k, config.step_sizes, bounds, config.unroll)
@@ -156,7 +158,6 @@ def _iteration(task: Task, config: ILQRConfig, structure, params: Params, s: Loo
         iterations=s.iterations + tries.astype(jnp.int32),
         history=jnp.where(s.it < config.max_iter, history, s.history),
         it=s.it + 1,
-        structure_ok=s.structure_ok & ok,
     )
 
 
@@ -174,9 +175,13 @@ def _run(task: Task, config: ILQRConfig, structure, params: Params, state: LoopS
 
 
 def _bucket(n_active: int, n_devices: int, min_bucket: int) -> int:
-    """The bucket for n_active running problems: a power of two >= max(n_active, min_bucket), per device."""
+    """The bucket for n_active running problems: the smallest size 2^k or 1.5 * 2^k (per device, at least
+    ``min_bucket`` in all) that holds them. Few distinct sizes, so each is compiled once."""
     per_device = max(1, -(-n_active // n_devices), -(-min_bucket // n_devices))
-    return n_devices * (1 << (per_device - 1).bit_length())
+    size = 1 << (per_device - 1).bit_length()  # the power of two >= per_device
+    if size >= 4 and 3 * size // 4 >= per_device:
+        size = 3 * size // 4
+    return n_devices * size
 
 
 def _to_host(state: LoopState) -> dict:
@@ -192,20 +197,22 @@ def _take(fields: dict, cols: np.ndarray) -> dict:
     return {k: (v if v.ndim == 0 else v[..., cols]) for k, v in fields.items()}
 
 
-def _solve_last(task, config, structure, params, x0s, us0, place) -> tuple[dict, np.ndarray]:
-    """Run the batch-last problems to the end; returns the host final state and each slot's problem index."""
+def _solve_last(task, config, structure, params, x0s, us0, place) -> dict:
+    """Run the batch-last problems to the end; returns the final state of every problem, on the host."""
     state = _init(task, config, params, x0s, us0)
     n_b = x0s.shape[-1]
     slots = np.arange(n_b)  # slot -> problem index (-1: padding)
     final = None  # host arrays of every problem, filled as problems leave their bucket
     n_dev = sharding.device_count()
     check = config.compact_every if config.compact else config.max_iter + 1
+    start = time.perf_counter()
     while True:
         it = int(state.it)
         state = _run(task, config, structure, params, state, jnp.asarray(min(it + check, config.max_iter + 1)))
         done = np.asarray(state.done)
         n_active = int(np.sum(~done))
         it = int(state.it)
+        _log.debug("it %d: %d of %d running, %.3f s", it, n_active, slots.size, time.perf_counter() - start)
         if n_active == 0 or it > config.max_iter:
             break
         new_size = _bucket(n_active, n_dev, config.min_bucket)
@@ -219,7 +226,7 @@ def _solve_last(task, config, structure, params, x0s, us0, place) -> tuple[dict,
         sub["done"][active.size :] = True  # padding slots: copies of a stopped problem, masked
         slots = np.concatenate([slots[active], np.full(new_size - active.size, -1)])
         state = _from_host(sub, place)
-    return _store(final, _to_host(state), slots), slots
+    return _store(final, _to_host(state), slots)
 
 
 def _store(final: dict | None, host: dict, slots: np.ndarray) -> dict:
@@ -280,17 +287,27 @@ def solve_batch(
     )
     structure = None
     if config.exploit_sparsity:
-        structure = derivatives.hessian_structure(task, _concrete_params(task, params))
+        structure = derivatives.cost_structure(task, _concrete_params(task, params))
+        if structure == derivatives.CostStructure.dense(task):
+            structure = None
     x_last, u_last, place = sharding.to_batch_last(x0s, us_init)
-    host, _ = _solve_last(task, config, structure, params, x_last, u_last, place)
-    if structure is not None and not bool(host["structure_ok"]):
-        warnings.warn(
-            f"{task.id}: the probed Hessian sparsity missed a nonzero entry; re-solving with dense Hessians",
-            RuntimeWarning,
-            stacklevel=2,
-        )
-        host, _ = _solve_last(task, config, None, params, x_last, u_last, place)
+    host = _solve_last(task, config, structure, params, x_last, u_last, place)
+    if structure is not None:
+        leak = float(_dense_leak(task, structure, params, place(jnp.asarray(host["xs"])), place(jnp.asarray(host["us"]))))
+        if leak > 0:
+            warnings.warn(
+                f"{task.id}: the costs depend on coordinates the sparsity probe missed (entry {leak:.3g}); "
+                "re-solving with dense derivatives",
+                RuntimeWarning,
+                stacklevel=2,
+            )
+            host = _solve_last(task, config, None, params, x_last, u_last, place)
     return _solution(host, config, n_batch)
+
+
+@functools.partial(jax.jit, static_argnames=("task", "structure"))
+def _dense_leak(task, structure, params, xs, us):
+    return derivatives.dense_leak(task, params, xs, us, structure)
 
 
 def _solution(host: dict, config: ILQRConfig, n_batch: int) -> ILQRSolution:

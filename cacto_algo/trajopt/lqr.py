@@ -1,6 +1,6 @@
 """The iLQR backward pass: a Gauss-Newton Riccati recursion, optionally with a box QP per step.
 
-Notation (per problem, unbatched; the solver vmaps these kernels with the batch axis LAST):
+Notation (per problem; in code every array has its matrix axes FIRST and the batch axes last):
   V_x [n], V_xx [n, n]: the quadratic model of the cost-to-go at step k+1, seen from step k.
   Q_x  = l_x  + f_x^T V_x            Q_u  = l_u  + f_u^T V_x
   Q_xx = l_xx + f_x^T V_xx f_x       Q_uu = l_uu + f_u^T V_xx f_u       Q_ux = l_ux + f_u^T V_xx f_x
@@ -12,12 +12,15 @@ Notation (per problem, unbatched; the solver vmaps these kernels with the batch 
   Cost-to-go update (valid for both):
     V_x  = Q_x  + K^T Q_uu k + K^T Q_u  + Q_ux^T k
     V_xx = Q_xx + K^T Q_uu K + K^T Q_ux + Q_ux^T K       (then symmetrized)
+  which, unconstrained (Q_uu k = -Q_u, Q_uu K = -Q_ux), is V_x = Q_x + Q_ux^T k, V_xx = Q_xx + Q_ux^T K.
   V_x at the returned solution is the value gradient dV/dx_k (the costate at an unconstrained optimum).
   Adjoint (exact gradient of J(us) for the convergence test): p_T = l_T,x, p_k = l_x + f_x^T p_{k+1},
     dJ/du_k = l_u + f_u^T p_{k+1}.
 
-Products are written as broadcast-multiply-sum rather than ``@``: under vmap with a trailing batch axis they
-stay elementwise over the batch (XLA's CPU batched matmul is slow for 5 x 5 blocks).
+Why no vmap and no ``@`` here: the kernels are written directly on batch-last arrays ([n, n, B]) as
+broadcast-multiply-sums over the leading axes, so XLA keeps the batch as the minor (vectorized) dimension.
+Under vmap, XLA's batching moved the batch axis to the front and emitted batched dots and transposes: the
+same pass ran ~2x slower on CPU (and batched 5 x 5 matmuls ~20x slower than the sums).
 """
 
 from __future__ import annotations
@@ -36,15 +39,15 @@ _UNROLL_MAX_M = 8
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class BackwardPass:
-    """What the backward pass returns for one problem.
+    """What the backward pass returns (batch axes last).
 
     Attributes:
-      K: feedback gains [T, m, n].
-      k: feedforward steps [T, m].
-      V_x: value gradients [T+1, n] (V_x[T] = l_T,x).
-      grad: dJ/du [T, m], projected on the box when the controls are limited (zero where a control sits at a
-        bound and the gradient pushes it outwards).
-      expected_decrease: -(sum_k k^T Q_u + 1/2 k^T Q_uu k), the model's predicted decrease of a full step.
+      K: feedback gains [T, m, n, B].
+      k: feedforward steps [T, m, B].
+      V_x: value gradients [T+1, n, B] (V_x[T] = l_T,x).
+      grad: dJ/du [T, m, B], projected on the box when the controls are limited (zero where a control sits at
+        a bound and the gradient pushes it outwards).
+      expected_decrease: [B], -(sum_k k^T Q_u + 1/2 k^T Q_uu k), the model's predicted decrease of a full step.
     """
 
     K: jax.Array
@@ -54,39 +57,51 @@ class BackwardPass:
     expected_decrease: jax.Array
 
 
-# ---- small dense linear algebra, elementwise-friendly ----------------------------------------------------
+# ---- small dense linear algebra on batch-last arrays ------------------------------------------------------
 
 
 def mm(a: jax.Array, b: jax.Array) -> jax.Array:
-    """a @ b for a [i, k], b [k, j]."""
+    """a @ b for a [i, k, *B], b [k, j, *B]."""
     return jnp.sum(a[:, :, None] * b[None, :, :], axis=1)
 
 
 def tmm(a: jax.Array, b: jax.Array) -> jax.Array:
-    """a^T @ b for a [k, i], b [k, j]."""
+    """a^T @ b for a [k, i, *B], b [k, j, *B]."""
     return jnp.sum(a[:, :, None] * b[:, None, :], axis=0)
 
 
 def mv(a: jax.Array, v: jax.Array) -> jax.Array:
-    """a @ v for a [i, k], v [k]."""
+    """a @ v for a [i, k, *B], v [k, *B]."""
     return jnp.sum(a * v[None, :], axis=1)
 
 
 def tmv(a: jax.Array, v: jax.Array) -> jax.Array:
-    """a^T @ v for a [k, i], v [k]."""
+    """a^T @ v for a [k, i, *B], v [k, *B]."""
     return jnp.sum(a * v[:, None], axis=0)
 
 
-def chol_solve(h: jax.Array, b: jax.Array, floor: float) -> jax.Array:
-    """H^{-1} B for symmetric positive definite H [m, m], B [m, r] (Cholesky; pivots floored at ``floor``).
+def dot(a: jax.Array, b: jax.Array) -> jax.Array:
+    """a^T b for vectors a, b [k, *B]."""
+    return jnp.sum(a * b, axis=0)
 
-    The floor only guards against a pivot lost to rounding; after eigenvalue clipping H is positive definite.
+
+def transpose(a: jax.Array) -> jax.Array:
+    """a^T for a [i, j, *B]."""
+    return jnp.swapaxes(a, 0, 1)
+
+
+def chol_solve(h: jax.Array, b: jax.Array, floor: float) -> jax.Array:
+    """H^{-1} B for symmetric positive definite H [m, m, *B], B [m, r, *B] (Cholesky; pivots floored).
+
+    The floor only guards a pivot lost to rounding; after eigenvalue clipping H is positive definite.
     """
     m = h.shape[0]
     if m > _UNROLL_MAX_M:
-        ell = jnp.linalg.cholesky(h)
-        y = jax.scipy.linalg.solve_triangular(ell, b, lower=True)
-        return jax.scipy.linalg.solve_triangular(ell.T, y, lower=False)
+        hb, bb = jnp.moveaxis(h, (0, 1), (-2, -1)), jnp.moveaxis(b, (0, 1), (-2, -1))
+        ell = jnp.linalg.cholesky(hb)
+        y = jax.scipy.linalg.solve_triangular(ell, bb, lower=True)
+        x = jax.scipy.linalg.solve_triangular(jnp.swapaxes(ell, -1, -2), y, lower=False)
+        return jnp.moveaxis(x, (-2, -1), (0, 1))
     ell = [[None] * m for _ in range(m)]
     for j in range(m):
         piv = h[j, j] - sum(ell[j][k] * ell[j][k] for k in range(j))
@@ -95,30 +110,35 @@ def chol_solve(h: jax.Array, b: jax.Array, floor: float) -> jax.Array:
             ell[i][j] = (h[i, j] - sum(ell[i][k] * ell[j][k] for k in range(j))) / ell[j][j]
     y = [None] * m
     for i in range(m):
-        y[i] = (b[i] - sum(ell[i][k] * y[k] for k in range(i))) / ell[i][i]
+        y[i] = (b[i] - sum(ell[i][k][None] * y[k] for k in range(i))) / ell[i][i][None]
     x = [None] * m
     for i in reversed(range(m)):
-        x[i] = (y[i] - sum(ell[k][i] * x[k] for k in range(i + 1, m))) / ell[i][i]
+        x[i] = (y[i] - sum(ell[k][i][None] * x[k] for k in range(i + 1, m))) / ell[i][i][None]
     return jnp.stack(x, axis=0)
 
 
 def _masked(h: jax.Array, free: jax.Array) -> jax.Array:
     """H restricted to the free set: H_ij where i and j are free, the identity elsewhere."""
+    m = h.shape[0]
     both = free[:, None] & free[None, :]
-    return jnp.where(both, h, jnp.eye(h.shape[0], dtype=h.dtype))
+    eye = jnp.eye(m, dtype=h.dtype).reshape((m, m) + (1,) * (h.ndim - 2))
+    return jnp.where(both, h, eye)
 
 
 def box_qp(h, g, lo, hi, floor: float, iters: int, step_sizes=(1.0, 0.5, 0.25, 0.125, 0.0625)):
-    """Projected Newton for min 1/2 x^T H x + g^T x s.t. lo <= x <= hi (H positive definite; lo <= 0 <= hi).
+    """Projected Newton for min 1/2 x^T H x + g^T x s.t. lo <= x <= hi (H positive definite, lo <= 0 <= hi).
 
     A fixed number of iterations (batch-friendly): at each, the clamped set is the controls at a bound whose
     gradient points outwards; a Newton step on the free ones is projected on the box at several step sizes
     and the best value is kept (never worse than the current point).
 
+    Args:
+      h [m, m, *B], g [m, *B], lo, hi [m, *B].
+
     Returns:
-      (x [m], free [m] bool): the solution and the free set at it.
+      (x [m, *B], free [m, *B] bool): the solution and the free set at it.
     """
-    value = lambda x: 0.5 * jnp.dot(x, mv(h, x)) + jnp.dot(g, x)  # noqa: E731
+    value = lambda x: 0.5 * dot(x, mv(h, x)) + dot(g, x)  # noqa: E731
     betas = jnp.asarray(step_sizes, h.dtype)
 
     def clamped_set(x):
@@ -129,10 +149,13 @@ def box_qp(h, g, lo, hi, floor: float, iters: int, step_sizes=(1.0, 0.5, 0.25, 0
         clamped, grad = clamped_set(x)
         free = ~clamped
         dx = chol_solve(_masked(h, free), jnp.where(free, -grad, 0.0)[:, None], floor)[:, 0]
-        cands = jnp.clip(x[None, :] + betas[:, None] * dx[None, :], lo, hi)
-        vals = jax.vmap(value)(cands)
-        best = jnp.argmin(vals)
-        return jnp.where(vals[best] < value(x), cands[best], x)
+        best, best_val = x, value(x)
+        for beta in betas:
+            cand = jnp.clip(x + beta * dx, lo, hi)
+            val = value(cand)
+            better = val < best_val
+            best, best_val = jnp.where(better[None], cand, best), jnp.where(better, val, best_val)
+        return best
 
     x = jax.lax.fori_loop(0, iters, body, jnp.clip(jnp.zeros_like(g), lo, hi))
     clamped, _ = clamped_set(x)
@@ -147,30 +170,30 @@ def backward_pass(
     box_qp_iters: int = 6,
     unroll: int = 1,
 ) -> BackwardPass:
-    """The Riccati recursion of the module notation along a BATCH of trajectories (batch axis last).
+    """The Riccati recursion of the module notation along a batch of trajectories (batch axis last).
 
     Args:
-      lin: the local models (cost Hessians already clipped): per-step arrays [T, ..., B], terminal [..., B].
+      lin: the local models (cost Hessians already clipped, compact cost terms: see Linearization).
       us: the current controls [T, m, B] (used for the box and the projected gradient).
       floor: the Cholesky pivot floor (the Hessian clip level).
       bounds: (u_min [m], u_max [m]) shared by the batch, for control-limited iLQR; None for unconstrained.
       box_qp_iters: projected-Newton iterations per step (box only).
       unroll: scan unroll.
-
-    Returns:
-      A BackwardPass whose fields carry the batch axis last (expected_decrease [B]).
     """
+    if bounds is not None:
+        bounds = tuple(b.reshape(b.shape + (1,) * (us.ndim - 2)) for b in bounds)
 
     def step(carry, inp):
         v_x, v_xx, p = carry
         fx, fu, lx, lu, lxx, luu, lux, u = inp
+        lx, lu, lxx, luu, lux = lin.step_terms(lx, lu, lxx, luu, lux)  # compact -> dense, fused in the step
         q_x = lx + tmv(fx, v_x)
         q_u = lu + tmv(fu, v_x)
         vfx = mm(v_xx, fx)
         q_xx = lxx + tmm(fx, vfx)
         q_uu = luu + tmm(fu, mm(v_xx, fu))
         q_ux = lux + tmm(fu, vfx)
-        q_uu = 0.5 * (q_uu + q_uu.T)
+        q_uu = 0.5 * (q_uu + transpose(q_uu))
         grad = lu + tmv(fu, p)
         if bounds is None:
             sol = -chol_solve(q_uu, jnp.concatenate([q_u[:, None], q_ux], axis=1), floor)
@@ -182,18 +205,21 @@ def backward_pass(
             at_lo, at_hi = u <= bounds[0], u >= bounds[1]
             grad = jnp.where((at_lo & (grad > 0)) | (at_hi & (grad < 0)), 0.0, grad)
         quu_k = mv(q_uu, k)
-        v_x_new = q_x + tmv(big_k, quu_k) + tmv(big_k, q_u) + tmv(q_ux, k)
-        v_xx_new = q_xx + tmm(big_k, mm(q_uu, big_k)) + tmm(big_k, q_ux) + tmm(q_ux, big_k)
-        v_xx_new = 0.5 * (v_xx_new + v_xx_new.T)
+        if bounds is None:
+            # k, K solve Q_uu [k K] = -[Q_u Q_ux], so the general update below reduces to these two terms
+            v_x_new = q_x + tmv(q_ux, k)
+            v_xx_new = q_xx + tmm(q_ux, big_k)
+        else:
+            v_x_new = q_x + tmv(big_k, quu_k) + tmv(big_k, q_u) + tmv(q_ux, k)
+            v_xx_new = q_xx + tmm(big_k, mm(q_uu, big_k)) + tmm(big_k, q_ux) + tmm(q_ux, big_k)
+        v_xx_new = 0.5 * (v_xx_new + transpose(v_xx_new))
         p_new = lx + tmv(fx, p)
-        decrease = -(jnp.dot(k, q_u) + 0.5 * jnp.dot(k, quu_k))
+        decrease = -(dot(k, q_u) + 0.5 * dot(k, quu_k))
         return (v_x_new, v_xx_new, p_new), (big_k, k, v_x_new, grad, decrease)
 
-    # the scan runs over time at the batch level; each step is the unbatched kernel vmapped over the
-    # trailing batch axis, so the carried V_x [n, B], V_xx [n, n, B] keep the batch innermost
-    batched_step = jax.vmap(step, in_axes=-1, out_axes=-1)
-    init = (lin.lTx, lin.lTxx, lin.lTx)
+    l_tx, l_txx = lin.terminal_terms()
+    init = (l_tx, l_txx, l_tx)
     xs_in = (lin.fx, lin.fu, lin.lx, lin.lu, lin.lxx, lin.luu, lin.lux, us)
-    _, (big_k, k, v_x, grad, decrease) = jax.lax.scan(batched_step, init, xs_in, reverse=True, unroll=unroll)
-    v_x = jnp.concatenate([v_x, lin.lTx[None]], axis=0)
+    _, (big_k, k, v_x, grad, decrease) = jax.lax.scan(step, init, xs_in, reverse=True, unroll=unroll)
+    v_x = jnp.concatenate([v_x, l_tx[None]], axis=0)
     return BackwardPass(K=big_k, k=k, V_x=v_x, grad=grad, expected_decrease=jnp.sum(decrease, axis=0))

@@ -16,7 +16,6 @@ import dataclasses
 import jax
 import jax.numpy as jnp
 
-from cacto_algo.trajopt import lqr
 from cacto_envs.task import Params, Task
 
 
@@ -54,12 +53,27 @@ def rollout(task: Task, params: Params, x0: jax.Array, us: jax.Array) -> Rollout
     return Rollout(xs=jnp.concatenate([x0[None], xs], axis=0), us=us, cost=cost)
 
 
-def _closed_loop_step(task, params, bounds, x, xbar, ubar, big_k, k, alpha):
-    """One unbatched closed-loop step: (x_next, u, l(x, u))."""
-    u = ubar + alpha * k + lqr.mv(big_k, x - xbar)
+def _model_step(task: Task, params: Params):
+    """(x [n, *B], u [m, *B]) -> (x_next, l(x, u)) with every trailing axis a batch axis."""
+
+    def step(x, u):
+        return task.dynamics(x, u, params), task.running_cost(x, u, params)
+
+    def batched(x, u):
+        lead_x, lead_u, batch = x.shape[:1], u.shape[:1], x.shape[1:]
+        x2, u2 = x.reshape(lead_x + (-1,)), u.reshape(lead_u + (-1,))
+        x_next, l = over_last(step, True, True)(x2, u2)
+        return x_next.reshape(x_next.shape[:1] + batch), l.reshape(batch)
+
+    return batched
+
+
+def _control(ubar, alpha_k, big_k, dx, bounds):
+    """u = ubar + alpha k + K dx on batch-last arrays (the feedback written out, no vmap: see lqr.py)."""
+    u = ubar + alpha_k + jnp.sum(big_k * dx[None], axis=1)
     if bounds is not None:
         u = jnp.clip(u, bounds[0], bounds[1])
-    return task.dynamics(x, u, params), u, task.running_cost(x, u, params)
+    return u
 
 
 def line_search(
@@ -84,38 +98,42 @@ def line_search(
     dtype = xs.dtype
     alpha_arr = jnp.asarray(alphas, dtype)
     n_a, n_b = len(alphas), xs.shape[-1]
+    model = _model_step(task, params)
+    terminal = over_last(lambda x: task.terminal_cost(x, params), True)
+    col = lambda b, extra: None if b is None else tuple(v.reshape(v.shape + (1,) * extra) for v in b)  # noqa: E731
 
-    def step(x, xbar, ubar, big_k, k, alpha):
-        return _closed_loop_step(task, params, bounds, x, xbar, ubar, big_k, k, alpha)
-
-    # candidates: inner vmap over the step sizes (axis -1 of the carry), outer over the batch: x [n, A, B]
-    cand_step = over_last(jax.vmap(step, in_axes=(-1, None, None, None, None, 0), out_axes=-1), *(True,) * 5, False)
+    # the candidates: arrays [.., A, B]
+    bounds_c = col(bounds, 2)
 
     def cand_body(carry, inp):
         x, cost = carry
-        x_next, _, l = cand_step(x, *inp, alpha_arr)
+        xbar, ubar, kk, kvec = inp
+        dx = x - xbar[:, None, :]
+        u = _control(ubar[:, None, :], alpha_arr[None, :, None] * kvec[:, None, :], kk[:, :, None, :], dx, bounds_c)
+        x_next, l = model(x, u)
         return (x_next, cost + l), None
 
     x0 = jnp.broadcast_to(xs[0][:, None, :], (xs.shape[1], n_a, n_b))
     zero = jnp.zeros((n_a, n_b), dtype)
     (x_t, costs), _ = jax.lax.scan(cand_body, (x0, zero), (xs[:-1], us, big_k, k), unroll=unroll)
-    terminal = jax.vmap(over_last(lambda x: task.terminal_cost(x, params), True), in_axes=1, out_axes=0)
-    costs = costs + terminal(x_t)  # [A, B]
+    costs = costs + terminal(x_t.reshape(x_t.shape[0], -1)).reshape(n_a, n_b)  # [A, B]
     costs = jnp.where(jnp.isfinite(costs), costs, jnp.inf)
     best_alpha = alpha_arr[jnp.argmin(costs, axis=0)]  # [B]
 
     # the winner, rolled out again (one trajectory per problem) so that xs, us and cost agree exactly
-    win_step = over_last(step, *(True,) * 6)
+    bounds_w = col(bounds, 1)
 
     def win_body(carry, inp):
         x, cost = carry
-        x_next, u, l = win_step(x, *inp, best_alpha)
+        xbar, ubar, kk, kvec = inp
+        u = _control(ubar, best_alpha[None, :] * kvec, kk, x - xbar, bounds_w)
+        x_next, l = model(x, u)
         return (x_next, cost + l), (x_next, u)
 
     (x_t, cost), (xs_new, us_new) = jax.lax.scan(
         win_body, (xs[0], jnp.zeros((n_b,), dtype)), (xs[:-1], us, big_k, k), unroll=unroll
     )
-    cost = cost + over_last(lambda x: task.terminal_cost(x, params), True)(x_t)
+    cost = cost + terminal(x_t)
     finite = jnp.isfinite(cost) & jnp.all(jnp.isfinite(xs_new), axis=(0, 1)) & jnp.isfinite(jnp.min(costs, axis=0))
     cost = jnp.where(finite, cost, jnp.inf)
     return Rollout(xs=jnp.concatenate([xs[:1], xs_new], axis=0), us=us_new, cost=cost)
