@@ -135,30 +135,38 @@ def _nonzero_rows(*arrays) -> tuple[int, ...]:
 
 @functools.lru_cache(maxsize=64)
 def _probe(task: Task, params_ref: _ByIdentity, n_probes: int, seed: int) -> CostStructure:
-    n = task.state_dim
     with jax.enable_x64(True):
         params = jax.tree_util.tree_map(
             lambda a: jnp.asarray(np.asarray(a), jnp.float64) if np.issubdtype(np.asarray(a).dtype, np.floating) else a,
             params_ref.value,
         )
-        k_x, k_noise, k_u = jax.random.split(jax.random.key(seed), 3)
-        x0 = jax.vmap(task.sample_initial_state, in_axes=(0, None))(jax.random.split(k_x, n_probes), params)
-        scale = jnp.where(jnp.arange(n_probes) % 2 == 0, 1.0, 10.0)[:, None]
-        xs = jnp.asarray(x0, jnp.float64) + scale * jax.random.normal(k_noise, (n_probes, n), jnp.float64)
-        low, high = (jnp.asarray(b, jnp.float64) for b in task.control_bounds(params))
-        mid, half = 0.5 * (low + high), 0.75 * (high - low)
-        us = jax.random.uniform(k_u, (n_probes, task.control_dim), jnp.float64, mid - half, mid + half)
-        run = lambda x, u: task.running_cost(x, u, params)  # noqa: E731
-        term = lambda x: task.terminal_cost(x, params)  # noqa: E731
-        gx, gu = jax.vmap(jax.grad(run, argnums=(0, 1)))(xs, us)
-        (hxx, hxu), (hux, huu) = jax.vmap(jax.hessian(run, argnums=(0, 1)))(xs, us)
-        gT = jax.vmap(jax.grad(term))(xs)
-        hT = jax.vmap(jax.hessian(term))(xs)
+        derivs = _probe_derivatives(task, params, jax.random.key(seed), n_probes)
+        gx, gu, hxx, hux, huu, gT, hT = (np.asarray(a) for a in derivs)
     return CostStructure(
         x_used=_nonzero_rows(gx[..., None], hxx, np.swapaxes(hux, 1, 2)),
-        u_used=_nonzero_rows(gu[..., None], huu, np.swapaxes(hxu, 1, 2)),
+        u_used=_nonzero_rows(gu[..., None], huu, hux),
         xT_used=_nonzero_rows(gT[..., None], hT),
     )
+
+
+@functools.partial(jax.jit, static_argnums=(0, 3))
+def _probe_derivatives(task: Task, params: Params, key: jax.Array, n_probes: int):
+    """Dense cost gradients and Hessians at the probe points (one compiled call, not op by op)."""
+    n = task.state_dim
+    k_x, k_noise, k_u = jax.random.split(key, 3)
+    x0 = jax.vmap(task.sample_initial_state, in_axes=(0, None))(jax.random.split(k_x, n_probes), params)
+    scale = jnp.where(jnp.arange(n_probes) % 2 == 0, 1.0, 10.0)[:, None]
+    xs = jnp.asarray(x0, jnp.float64) + scale * jax.random.normal(k_noise, (n_probes, n), jnp.float64)
+    low, high = (jnp.asarray(b, jnp.float64) for b in task.control_bounds(params))
+    mid, half = 0.5 * (low + high), 0.75 * (high - low)
+    us = jax.random.uniform(k_u, (n_probes, task.control_dim), jnp.float64, mid - half, mid + half)
+    run = lambda x, u: task.running_cost(x, u, params)  # noqa: E731
+    term = lambda x: task.terminal_cost(x, params)  # noqa: E731
+    gx, gu = jax.vmap(jax.grad(run, argnums=(0, 1)))(xs, us)
+    (hxx, _), (hux, huu) = jax.vmap(jax.hessian(run, argnums=(0, 1)))(xs, us)
+    gT = jax.vmap(jax.grad(term))(xs)
+    hT = jax.vmap(jax.hessian(term))(xs)
+    return gx, gu, hxx, hux, huu, gT, hT
 
 
 # ---- per-problem kernels (unbatched) --------------------------------------------------------------------

@@ -197,9 +197,19 @@ def _take(fields: dict, cols: np.ndarray) -> dict:
     return {k: (v if v.ndim == 0 else v[..., cols]) for k, v in fields.items()}
 
 
+def _kernel_config(config: ILQRConfig) -> ILQRConfig:
+    """``config`` with the fields the compiled loop never reads set to fixed values, so that configs
+    differing only in those (the success rule, the compaction schedule) share one compilation."""
+    return dataclasses.replace(
+        config, cost_bound=float("inf"), require_convergence=True, compact=True, compact_every=1,
+        compact_factor=1.5, min_bucket=1,
+    )
+
+
 def _solve_last(task, config, structure, params, x0s, us0, place) -> dict:
     """Run the batch-last problems to the end; returns the final state of every problem, on the host."""
-    state = _init(task, config, params, x0s, us0)
+    kernel = _kernel_config(config)
+    state = _init(task, kernel, params, x0s, us0)
     n_b = x0s.shape[-1]
     slots = np.arange(n_b)  # slot -> problem index (-1: padding)
     final = None  # host arrays of every problem, filled as problems leave their bucket
@@ -208,7 +218,7 @@ def _solve_last(task, config, structure, params, x0s, us0, place) -> dict:
     start = time.perf_counter()
     while True:
         it = int(state.it)
-        state = _run(task, config, structure, params, state, jnp.asarray(min(it + check, config.max_iter + 1)))
+        state = _run(task, kernel, structure, params, state, jnp.asarray(min(it + check, config.max_iter + 1)))
         done = np.asarray(state.done)
         n_active = int(np.sum(~done))
         it = int(state.it)
