@@ -26,6 +26,7 @@ same pass ran ~2x slower on CPU (and batched 5 x 5 matmuls ~20x slower than the 
 from __future__ import annotations
 
 import dataclasses
+import itertools
 
 import jax
 import jax.numpy as jnp
@@ -125,40 +126,74 @@ def _masked(h: jax.Array, free: jax.Array) -> jax.Array:
     return jnp.where(both, h, eye)
 
 
-def box_qp(h, g, lo, hi, floor: float, iters: int, step_sizes=(1.0, 0.5, 0.25, 0.125, 0.0625)):
-    """Projected Newton for min 1/2 x^T H x + g^T x s.t. lo <= x <= hi (H positive definite, lo <= 0 <= hi).
+# The exact (enumerating) box QP is used up to this many controls (3^m active sets), projected Newton above.
+_ENUMERATE_MAX_M = 3
 
-    A fixed number of iterations (batch-friendly): at each, the clamped set is the controls at a bound whose
-    gradient points outwards; a Newton step on the free ones is projected on the box at several step sizes
-    and the best value is kept (never worse than the current point).
+
+def box_qp(h, g, lo, hi, floor: float, iters: int, step_sizes=(1.0, 0.5, 0.25, 0.1, 0.03, 0.01)):
+    """min 1/2 x^T H x + g^T x  s.t.  lo <= x <= hi  (H positive definite, lo <= 0 <= hi), batched.
+
+    For m <= 3 controls the QP is solved exactly: each coordinate is free, at its lower or at its upper bound
+    (3^m active sets); the free part of each set is solved in closed form, and the best feasible point wins
+    -- the optimum is one of them, so this is exact with no iterations (a projected Newton iteration can stall
+    short of it when the Newton step crosses a bound). Above, projected Newton with Bertsekas' eps-active set
+    and ``iters`` iterations: coordinates within eps of a bound that the gradient pushes outward are moved to
+    the bound, the others take a Newton step projected on the box at several step sizes, and the best value
+    is kept (never worse than the current point).
 
     Args:
       h [m, m, *B], g [m, *B], lo, hi [m, *B].
 
     Returns:
-      (x [m, *B], free [m, *B] bool): the solution and the free set at it.
+      (x [m, *B], free [m, *B] bool): the solution and its free set (the clamped controls are at a bound).
     """
+    m = g.shape[0]
     value = lambda x: 0.5 * dot(x, mv(h, x)) + dot(g, x)  # noqa: E731
+    if m <= _ENUMERATE_MAX_M:
+        best_x, best_free, best_val = jnp.clip(jnp.zeros_like(g), lo, hi), jnp.ones_like(g, dtype=bool), None
+        tol = 1e-9 * (1.0 + jnp.abs(lo) + jnp.abs(hi))
+        for sets in itertools.product((0, 1, 2), repeat=m):  # 0 free, 1 at lower, 2 at upper
+            code = jnp.asarray(sets).reshape((m,) + (1,) * (g.ndim - 1))
+            free = jnp.broadcast_to(code == 0, g.shape)
+            fixed = jnp.where(code == 1, lo, jnp.where(code == 2, hi, 0.0))
+            rhs = jnp.where(free, -(g + mv(h, fixed)), 0.0)
+            x = jnp.where(free, chol_solve(_masked(h, free), rhs[:, None], floor)[:, 0], fixed)
+            ok = jnp.all((x >= lo - tol) & (x <= hi + tol), axis=0)
+            val = jnp.where(ok, value(x), jnp.inf)
+            val = jnp.where(jnp.isnan(val), jnp.inf, val)
+            if best_val is None:
+                best_x, best_free, best_val = x, free, val
+            else:
+                better = val < best_val
+                best_x = jnp.where(better[None], x, best_x)
+                best_free = jnp.where(better[None], free, best_free)
+                best_val = jnp.where(better, val, best_val)
+        return jnp.clip(best_x, lo, hi), best_free
+
     betas = jnp.asarray(step_sizes, h.dtype)
 
-    def clamped_set(x):
+    def eps_active(x):
         grad = g + mv(h, x)
-        return ((x <= lo) & (grad > 0)) | ((x >= hi) & (grad < 0)), grad
+        eps = jnp.minimum(0.1, jnp.sqrt(dot(x - jnp.clip(x - grad, lo, hi), x - jnp.clip(x - grad, lo, hi))))
+        near_lo, near_hi = x <= lo + eps[None], x >= hi - eps[None]
+        return (near_lo & (grad > 0)) | (near_hi & (grad < 0)), near_lo, grad
 
     def body(_, x):
-        clamped, grad = clamped_set(x)
-        free = ~clamped
-        dx = chol_solve(_masked(h, free), jnp.where(free, -grad, 0.0)[:, None], floor)[:, 0]
+        active, near_lo, grad = eps_active(x)
+        free = ~active
+        newton = chol_solve(_masked(h, free), jnp.where(free, -grad, 0.0)[:, None], floor)[:, 0]
+        direction = jnp.where(free, newton, jnp.where(near_lo, lo, hi) - x)
         best, best_val = x, value(x)
         for beta in betas:
-            cand = jnp.clip(x + beta * dx, lo, hi)
+            cand = jnp.clip(x + beta * direction, lo, hi)
             val = value(cand)
             better = val < best_val
             best, best_val = jnp.where(better[None], cand, best), jnp.where(better, val, best_val)
         return best
 
     x = jax.lax.fori_loop(0, iters, body, jnp.clip(jnp.zeros_like(g), lo, hi))
-    clamped, _ = clamped_set(x)
+    grad = g + mv(h, x)
+    clamped = ((x <= lo) & (grad > 0)) | ((x >= hi) & (grad < 0))
     return x, ~clamped
 
 
