@@ -1,6 +1,7 @@
 """The iteration-budget calibration: percentiles of the iterations to converge, and the generated table."""
 
 import importlib.util
+import sys
 
 import numpy as np
 
@@ -29,12 +30,13 @@ def test_unconverged_problems_count_as_the_cap():
         assert result.budget.naive == 2
 
 
-def test_generated_table_round_trips(tmp_path):
+def test_generated_table_round_trips(tmp_path, monkeypatch):
     table = {"CactoX-v0": IterationBudget(naive=17, actor=5, n_starts=3, dtype="float32", converged_fraction=1.0)}
     path = tmp_path / "defaults.py"
     path.write_text(_render_table(table))
     spec = importlib.util.spec_from_file_location("generated_defaults", path)
     module = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, spec.name, module)  # dataclasses look their module up there
     spec.loader.exec_module(module)
     assert module.ILQR_ITERATION_BUDGETS["CactoX-v0"].naive == 17
 
