@@ -1,7 +1,7 @@
 """TO throughput: batched iLQR against IPOPT (one problem at a time), the CACTO-BIC Fig. 5 protocol.
 
     python -m benchmarks.trajopt [--tasks CactoPointMass-v0 ...] [--batch-sizes 10 50 100 ...]
-                                 [--ipopt-problems 20] [--max-cpu-batch 1000] [--seed 0]
+                                 [--ipopt-problems 30] [--max-cpu-batch 1000] [--seed 0] [--control-limited]
 
 For each task: draw the largest batch of start states once (``task.sample_initial_state``), naive warm starts
 (zero controls), iLQR with ``ILQRConfig.for_task(task.id)`` (the calibrated budget) in float32. For each batch
@@ -11,9 +11,12 @@ states one at a time in the same run; the ratio is iLQR's problems/s over IPOPT'
 re-evaluated in float64 (``functional.objective``) so they compare on the same footing, and the paired mean
 over the IPOPT subset is reported too.
 
+``--control-limited`` runs box-constrained iLQR against IPOPT with the same hard control bounds instead.
+
 On CPU the sizes above ``--max-cpu-batch`` are skipped by default (2 cores: minutes each); the JSON lists
 them under ``skipped_batch_sizes``. The same command runs unchanged on a GPU (IPOPT always runs on the CPU).
-Writes benchmarks/results/trajopt_<backend>.json and .png.
+Writes benchmarks/results/trajopt_<backend>[_box].json and .png. The 1-minute load average of the machine is
+recorded with every timing (the CPUs here are shared).
 """
 
 from __future__ import annotations
@@ -46,8 +49,9 @@ class BenchConfig:
     tasks: tuple[str, ...] = ()  # empty: every registered task
     batch_sizes: tuple[int, ...] = FIG5_BATCH_SIZES
     max_cpu_batch: int = 1000
-    ipopt_problems: int = 20
+    ipopt_problems: int = 30
     seed: int = 0
+    control_limited: bool = False
     out: str = ""  # empty: benchmarks/results/trajopt_<backend>.json
     plot: bool = True
 
@@ -77,16 +81,16 @@ def _timed(fn):
     return out, time.perf_counter() - start, load
 
 
-def bench_ipopt(task, x0s: np.ndarray) -> dict:
+def bench_ipopt(task, x0s: np.ndarray, hard_bounds: bool = False) -> dict:
     """IPOPT, one problem at a time, on x0s [K, n]: time per problem, costs (float64), success."""
     from cacto_algo.trajopt.ipopt import ipopt_problem, solve_ipopt
 
-    ipopt_problem(task)  # build (and memoise) the NLP outside the timing
+    ipopt_problem(task, hard_bounds=hard_bounds)  # build (and memoise) the NLP outside the timing
     times, costs, success, us_all, iters = [], [], [], [], []
     load = os.getloadavg()[0]
     for x0 in np.asarray(x0s, np.float64):
         start = time.perf_counter()
-        sol = solve_ipopt(task, x0)
+        sol = solve_ipopt(task, x0, hard_bounds=hard_bounds)
         times.append(time.perf_counter() - start)
         costs.append(sol.cost)
         success.append(sol.success)
@@ -128,10 +132,13 @@ def bench_ilqr(task, x0s: jax.Array, config: ILQRConfig) -> dict:
 
 def bench_task(task_id: str, cfg: BenchConfig, sizes: list[int]) -> dict:
     task = cacto_envs.make_task(task_id)
-    config = ILQRConfig.for_task(task_id)
+    config = ILQRConfig.for_task(task_id, control_limited=cfg.control_limited)
     x_all = _start_states(task, max(max(sizes), cfg.ipopt_problems), cfg.seed)
-    print(f"== {task_id}: T={task.horizon} n={task.state_dim} m={task.control_dim} max_iter={config.max_iter}")
-    ipopt = bench_ipopt(task, np.asarray(x_all[: cfg.ipopt_problems])) if cfg.ipopt_problems else None
+    print(f"== {task_id}: T={task.horizon} n={task.state_dim} m={task.control_dim} max_iter={config.max_iter}"
+          + (" (control-limited)" if cfg.control_limited else ""))
+    ipopt = None
+    if cfg.ipopt_problems:
+        ipopt = bench_ipopt(task, np.asarray(x_all[: cfg.ipopt_problems]), hard_bounds=cfg.control_limited)
     if ipopt:
         print(f"   IPOPT: {ipopt['seconds_per_problem']:.3f} s/problem, success {ipopt['success_rate']:.2f}, "
               f"mean cost {ipopt['mean_cost']:.4f} ({ipopt['problems']} problems)")
@@ -168,7 +175,8 @@ def _plot(results: dict, path: Path) -> None:
             ax.axhline(res["ipopt"]["problems_per_second"], color=color, ls="--", lw=1)
     ax.set_xlabel("batch size (problems solved together)")
     ax.set_ylabel("problems per second")
-    ax.set_title(f"TO throughput, {results['provenance']['jax_backend']} (dashed: IPOPT, one at a time)")
+    box = " control-limited" if results["bench_config"]["control_limited"] else ""
+    ax.set_title(f"TO throughput{box}, {results['provenance']['jax_backend']} (dashed: IPOPT, one at a time)")
     ax.grid(True, which="both", alpha=0.3)
     ax.legend(fontsize=7)
     fig.tight_layout()
@@ -192,10 +200,14 @@ def main(cfg: BenchConfig) -> dict:
         "bench_config": dataclasses.asdict(cfg),
         "provenance": provenance(),
         "skipped_batch_sizes": skipped,
+        "skipped_note": (f"CPU run: batch sizes {skipped} skipped (2 shared cores); pass --max-cpu-batch to run them"
+                         if skipped else ""),
         "dtype": "float32",
+        "local_devices": jax.local_device_count(),
         "tasks": [],
     }
-    out = Path(cfg.out) if cfg.out else RESULTS / f"trajopt_{backend}.json"
+    suffix = "_box" if cfg.control_limited else ""
+    out = Path(cfg.out) if cfg.out else RESULTS / f"trajopt_{backend}{suffix}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     for task_id in tasks:
         results["tasks"].append(bench_task(task_id, cfg, sizes))
@@ -213,10 +225,11 @@ def _parse() -> BenchConfig:
     p.add_argument("--tasks", nargs="*", default=[])
     p.add_argument("--batch-sizes", nargs="*", type=int, default=list(FIG5_BATCH_SIZES))
     p.add_argument("--max-cpu-batch", type=int, default=1000)
-    p.add_argument("--ipopt-problems", type=int, default=20)
+    p.add_argument("--ipopt-problems", type=int, default=30)
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--out", default="")
     p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--control-limited", action="store_true", help="box iLQR vs IPOPT with hard bounds")
     a = p.parse_args()
     return BenchConfig(
         tasks=tuple(a.tasks),
@@ -226,6 +239,7 @@ def _parse() -> BenchConfig:
         seed=a.seed,
         out=a.out,
         plot=not a.no_plot,
+        control_limited=a.control_limited,
     )
 
 

@@ -22,10 +22,10 @@ class IterationBudget:
 
 
 ILQR_ITERATION_BUDGETS: dict[str, IterationBudget] = {
-    'CactoDubinsCar-v0': IterationBudget(naive=545, actor=132, n_starts=256, dtype='float32', converged_fraction=1.0000),
-    'CactoManipulator-v0': IterationBudget(naive=224, actor=68, n_starts=256, dtype='float32', converged_fraction=1.0000),
-    'CactoPointMass-v0': IterationBudget(naive=170, actor=42, n_starts=256, dtype='float32', converged_fraction=1.0000),
-    'CactoReacher-v0': IterationBudget(naive=27, actor=6, n_starts=256, dtype='float32', converged_fraction=1.0000),
-    'CactoSingleIntegrator-v0': IterationBudget(naive=59, actor=16, n_starts=256, dtype='float32', converged_fraction=1.0000),
-    'CactoToy1D-v0': IterationBudget(naive=12, actor=6, n_starts=256, dtype='float32', converged_fraction=1.0000),
+    'CactoDubinsCar-v0': IterationBudget(naive=550, actor=135, n_starts=500, dtype='float32', converged_fraction=0.9980),
+    'CactoManipulator-v0': IterationBudget(naive=221, actor=67, n_starts=500, dtype='float32', converged_fraction=1.0000),
+    'CactoPointMass-v0': IterationBudget(naive=177, actor=42, n_starts=500, dtype='float32', converged_fraction=1.0000),
+    'CactoReacher-v0': IterationBudget(naive=27, actor=7, n_starts=500, dtype='float32', converged_fraction=1.0000),
+    'CactoSingleIntegrator-v0': IterationBudget(naive=61, actor=16, n_starts=500, dtype='float32', converged_fraction=1.0000),
+    'CactoToy1D-v0': IterationBudget(naive=14, actor=7, n_starts=500, dtype='float32', converged_fraction=1.0000),
 }
