@@ -26,7 +26,7 @@ class ILQRConfig:
       * the gradient of the objective with respect to the controls is small:
         max_k |dJ/du_k|_inf <= grad_tol (projected on the box when ``control_limited``);
       * an accepted step changed the cost little: J_old - J_new <= cost_rtol * max(1, |J_old|);
-      * no step size of the line search lowers the cost (the solver has stalled at machine precision).
+      * no step size of the line search lowers the cost (a stall: at a minimum, the working precision).
     Otherwise it runs until ``max_iter``. Problems that stopped are masked: they no longer change while the
     rest of the batch iterates, and the whole batch stops once every problem has stopped.
 
@@ -37,15 +37,17 @@ class ILQRConfig:
       hessian_eps: eigenvalues of the state and control cost Hessians l_xx, l_uu are clipped from below at
         this value before the backward pass (no mu-retry loop; a batch-friendly regularization).
       step_sizes: the line-search step sizes alpha, all evaluated at once; the one with the lowest cost wins.
-      control_limited: box-constrained (control-limited) iLQR: controls stay inside ``task.control_bounds``,
-        and the backward pass solves a box QP per step by projected Newton (Tassa, Mansard, Todorov 2014).
-      box_qp_iters: projected-Newton iterations of that box QP (a fixed number: batch-friendly).
+      control_limited: box-constrained (control-limited) iLQR (Tassa, Mansard, Todorov 2014): controls stay
+        inside ``task.control_bounds`` (every line-search candidate is clipped), and the backward pass solves a
+        box QP per step -- exactly, by enumerating the 3^m active sets, for m <= 3; by projected Newton above.
+      box_qp_iters: projected-Newton iterations of that box QP when m > 3 (fixed: batch-friendly).
       cost_bound: ``success`` needs the final cost below this bound.
       require_convergence: ``success`` needs the problem to stop on its own criterion before the cap.
-      exploit_sparsity: compute only the nonzero columns of the cost Hessians and eigen-decompose only their
-        dense block (found by probing; exact, with a dense re-solve if the probe missed an entry). Speed only.
+      exploit_sparsity: differentiate the costs only with respect to the coordinates they read and
+        eigen-decompose only that block (found by probing, re-checked densely at the solution, with a dense
+        re-solve if the probe missed an entry). Speed only.
       compact: move the still-running problems to a smaller batch as others stop (speed only: a problem's
-        arithmetic does not depend on its batch).
+        arithmetic is the same in any batch, up to the last-bit rounding of differently vectorized kernels).
       compact_every: iterations between two checks of the running count (each check syncs with the host).
       compact_factor: compact once the running problems fit a bucket this many times smaller. Buckets are
         16 * 2^k and 24 * 2^k problems (per device), so each size is compiled once and reused.

@@ -6,7 +6,7 @@ Notation (the TO problem of every task, see cacto_envs.functional):
   pass (lqr.py) -> line search over all step sizes at once (rollout.py).
 
 Batch layout: inside the solver every array carries the batch axis LAST (xs [T+1, n, B]); the public API is
-batch-first. See rollout.py for why.
+batch-first. See lqr.py for why.
 
 Per-problem stopping (ILQRConfig): at each iteration a problem that is still running
   * stops (converged) if its gradient is small -- its trajectory is unchanged, so V_x is the fresh one;
@@ -17,10 +17,15 @@ Per-problem stopping (ILQRConfig): at each iteration a problem that is still run
 The loop runs iterations 0..max_iter; the last one takes no step, it only refreshes V_x of the problems still
 running, which end unconverged (they hit the cap). Stopped problems are masked (they no longer change).
 
-Compaction (the speed-up that masking alone cannot give): every ``compact_every`` iterations the Python
-driver counts the running problems; when they fit a bucket at most 1/``compact_factor`` of the current one
-(buckets are powers of two), it moves them to a smaller batch and goes on there. A problem's arithmetic is the
-same in any bucket, so compaction changes the speed, not the answer.
+Compaction (the speed-up that masking alone cannot give: a masked problem still costs its share of every
+vectorized kernel): every ``compact_every`` iterations the Python driver counts the running problems; when
+they fit a bucket at most 1/``compact_factor`` of the current one (buckets are 2^k and 1.5 * 2^k), it moves
+them to a smaller batch and goes on there. A problem's arithmetic is the same in any bucket, so compaction
+changes the speed, not the answer (up to the last-bit rounding of differently vectorized kernels). On the
+point mass (batch 1000, mean 50 iterations, p99 165) it cut the wall time ~3x.
+
+Sparsity: the costs are differentiated only with respect to the coordinates they read (derivatives.py); a
+dense check at the returned solutions catches a wrong probe, and the batch is then re-solved densely.
 
 Failures: a non-finite start or initial cost marks a problem failed at once; a non-finite candidate is never
 accepted; nothing mixes problems except the "any still running" reduction, so one NaN problem fails alone.
