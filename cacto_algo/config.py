@@ -67,7 +67,7 @@ class ILQRConfig:
     exploit_sparsity: bool = True
     compact: bool = True
     compact_every: int = 4
-    compact_factor: float = 1.5
+    compact_factor: float = 1.3
     min_bucket: int = 16
     unroll: int = 1
 

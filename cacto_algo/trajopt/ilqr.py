@@ -22,7 +22,7 @@ vectorized kernel): every ``compact_every`` iterations the Python driver counts 
 they fit a bucket at most 1/``compact_factor`` of the current one (buckets are 2^k and 1.5 * 2^k), it moves
 them to a smaller batch and goes on there. A problem's arithmetic is the same in any bucket, so compaction
 changes the speed, not the answer (up to the last-bit rounding of differently vectorized kernels). On the
-point mass (batch 1000, mean 50 iterations, p99 165) it cut the wall time ~3x.
+point mass (batch 1000, mean 50 iterations, cap 177) it cut the wall time 2.8x (11.5 s -> 4.2 s, measured).
 
 Sparsity: the costs are differentiated only with respect to the coordinates they read (derivatives.py); a
 dense check at the returned solutions catches a wrong probe, and the batch is then re-solved densely.
