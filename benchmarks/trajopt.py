@@ -212,6 +212,9 @@ def main(cfg: BenchConfig) -> dict:
     for task_id in tasks:
         results["tasks"].append(bench_task(task_id, cfg, sizes))
         out.write_text(json.dumps(results, indent=1))  # partial results survive an interruption
+        # Drop this task's compiled programs (one per bucket size): kept across all tasks, LLVM's JIT ran out
+        # of memory mappings on the 6-task run.
+        jax.clear_caches()
     results["provenance"]["load_average_end"] = os.getloadavg()
     out.write_text(json.dumps(results, indent=1))
     if cfg.plot:
