@@ -25,6 +25,8 @@ import argparse
 import dataclasses
 import json
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -54,6 +56,7 @@ class BenchConfig:
     control_limited: bool = False
     out: str = ""  # empty: benchmarks/results/trajopt_<backend>.json
     plot: bool = True
+    isolate: bool = True  # one process per task (see _bench_task_in_subprocess)
 
 
 def _start_states(task, n: int, seed: int) -> jax.Array:
@@ -160,6 +163,24 @@ def bench_task(task_id: str, cfg: BenchConfig, sizes: list[int]) -> dict:
     return {"task": task_id, "config": dataclasses.asdict(config), "ipopt": ipopt, "ilqr": rows}
 
 
+def _bench_task_in_subprocess(task_id: str, cfg: BenchConfig, out: Path) -> dict:
+    """bench_task in a fresh process (IPOPT and iLQR of a task still share one process, hence one load).
+
+    Why: a 6-task run keeps ~100 compiled programs (one per task, bucket size and function); once, LLVM's JIT
+    ran out of memory mappings and a later run died in compilation. A process per task frees them all.
+    """
+    part = out.with_name(f".{out.stem}.{task_id}.json")
+    args = [sys.executable, "-m", "benchmarks.trajopt", "--tasks", task_id, "--out", str(part), "--no-plot",
+            "--batch-sizes", *map(str, cfg.batch_sizes), "--max-cpu-batch", str(cfg.max_cpu_batch),
+            "--ipopt-problems", str(cfg.ipopt_problems), "--seed", str(cfg.seed)]
+    if cfg.control_limited:
+        args.append("--control-limited")
+    subprocess.run(args, check=True, cwd=Path(__file__).resolve().parent.parent)
+    task_result = json.loads(part.read_text())["tasks"][0]
+    part.unlink()
+    return task_result
+
+
 def _plot(results: dict, path: Path) -> None:
     import matplotlib
 
@@ -210,11 +231,11 @@ def main(cfg: BenchConfig) -> dict:
     out = Path(cfg.out) if cfg.out else RESULTS / f"trajopt_{backend}{suffix}.json"
     out.parent.mkdir(parents=True, exist_ok=True)
     for task_id in tasks:
-        results["tasks"].append(bench_task(task_id, cfg, sizes))
+        if cfg.isolate and len(tasks) > 1:
+            results["tasks"].append(_bench_task_in_subprocess(task_id, cfg, out))
+        else:
+            results["tasks"].append(bench_task(task_id, cfg, sizes))
         out.write_text(json.dumps(results, indent=1))  # partial results survive an interruption
-        # Drop this task's compiled programs (one per bucket size): kept across all tasks, LLVM's JIT ran out
-        # of memory mappings on the 6-task run.
-        jax.clear_caches()
     results["provenance"]["load_average_end"] = os.getloadavg()
     out.write_text(json.dumps(results, indent=1))
     if cfg.plot:
@@ -233,6 +254,7 @@ def _parse() -> BenchConfig:
     p.add_argument("--out", default="")
     p.add_argument("--no-plot", action="store_true")
     p.add_argument("--control-limited", action="store_true", help="box iLQR vs IPOPT with hard bounds")
+    p.add_argument("--in-process", action="store_true", help="run every task in this process")
     a = p.parse_args()
     return BenchConfig(
         tasks=tuple(a.tasks),
@@ -243,6 +265,7 @@ def _parse() -> BenchConfig:
         out=a.out,
         plot=not a.no_plot,
         control_limited=a.control_limited,
+        isolate=not a.in_process,
     )
 
 

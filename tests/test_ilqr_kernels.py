@@ -126,7 +126,8 @@ def test_sparse_linearization_equals_dense_hessians():
         expand = jax.jit(lambda lin: jax.vmap(lin.step_terms)(*(getattr(lin, f) for f in fields)))
         for a, b in zip(expand(sparse), expand(dense)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-10, atol=1e-12)
-        hess = jax.jit(jax.vmap(jax.hessian(lambda x, u: task.running_cost(x, u, p64), argnums=(0, 1)), in_axes=(-1, -1)))
+        running_hessian = jax.hessian(lambda x, u: task.running_cost(x, u, p64), argnums=(0, 1))
+        hess = jax.jit(jax.vmap(running_hessian, in_axes=(-1, -1)))
         (hxx, _), (_, huu) = hess(xs[0], us[0])
         np.testing.assert_allclose(np.moveaxis(np.asarray(dense.luu[0]), -1, 0), _clip_ref(np.asarray(huu), 1e-3),
                                    atol=1e-10)

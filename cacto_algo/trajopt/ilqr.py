@@ -308,7 +308,8 @@ def solve_batch(
     x_last, u_last, place = sharding.to_batch_last(x0s, us_init)
     host = _solve_last(task, config, structure, params, x_last, u_last, place)
     if structure is not None:
-        leak = float(_dense_leak(task, structure, params, place(jnp.asarray(host["xs"])), place(jnp.asarray(host["us"]))))
+        xs_final, us_final = place(jnp.asarray(host["xs"])), place(jnp.asarray(host["us"]))
+        leak = float(_dense_leak(task, structure, params, xs_final, us_final))
         if leak > 0:
             warnings.warn(
                 f"{task.id}: the costs depend on coordinates the sparsity probe missed (entry {leak:.3g}); "
