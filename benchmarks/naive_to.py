@@ -84,15 +84,20 @@ def main(argv: list[str] | None = None) -> list[dict]:
     args = parser.parse_args(argv)
     task_ids = args.tasks or [t for t in cacto_envs.list_tasks() if t.startswith("Cacto")]
     rows = []
-    print(f"{'task':<26} {'N':>4} {'skip':>4} {'success':>8} {'J zero u':>9} {'J TO':>8} {'it p50':>6} "
-          f"{'it p99':>6} {'stuck':>6} {'s':>6}")
+    print(
+        f"{'task':<26} {'N':>4} {'skip':>4} {'success':>8} {'J zero u':>9} {'J TO':>8} {'it p50':>6} "
+        f"{'it p99':>6} {'stuck':>6} {'s':>6}"
+    )
     for task_id in task_ids:
         r = evaluate_naive(task_id, args.reacher_states)
         rows.append(r)
-        print(f"{task_id:<26} {r['problems']:>4} {r['skipped']:>4} {r['success_rate']:>8.1%} "
-              f"{r['mean_cost_zero_rollout']:>9.2f} {r['mean_cost_to']:>8.2f} {r['median_iterations']:>6.0f} "
-              f"{r['p99_iterations']:>6.0f} {r['cost_unchanged_fraction']:>6.1%} {r['seconds_including_compilation']:>6.1f}",
-              flush=True)
+        print(
+            f"{task_id:<26} {r['problems']:>4} {r['skipped']:>4} {r['success_rate']:>8.1%} "
+            f"{r['mean_cost_zero_rollout']:>9.2f} {r['mean_cost_to']:>8.2f} {r['median_iterations']:>6.0f} "
+            f"{r['p99_iterations']:>6.0f} {r['cost_unchanged_fraction']:>6.1%} "
+            f"{r['seconds_including_compilation']:>6.1f}",
+            flush=True,
+        )
     args.out.parent.mkdir(parents=True, exist_ok=True)
     args.out.write_text(json.dumps({"benchmark": "naive_to", "rows": rows, "provenance": provenance()}, indent=2))
     print(f"wrote {args.out}")

@@ -8,16 +8,39 @@ import os
 import platform
 import subprocess
 
-_PACKAGES = ("cacto", "jax", "jaxlib", "brax", "mujoco", "gymnasium", "casadi", "torch", "torchrl",
-             "stable-baselines3", "flax", "optax", "numpy")
+_PACKAGES = (
+    "cacto",
+    "jax",
+    "jaxlib",
+    "brax",
+    "mujoco",
+    "gymnasium",
+    "casadi",
+    "torch",
+    "torchrl",
+    "stable-baselines3",
+    "flax",
+    "optax",
+    "numpy",
+)
 
 
 def _git_commit() -> str | None:
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=os.path.dirname(os.path.abspath(__file__)))
-        dirty = subprocess.run(["git", "status", "--porcelain", "--untracked-files=no"], capture_output=True,
-                               text=True, timeout=5, cwd=os.path.dirname(os.path.abspath(__file__)))
+        out = subprocess.run(
+            ["git", "rev-parse", "HEAD"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=os.path.dirname(os.path.abspath(__file__)),
+        )
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"],
+            capture_output=True,
+            text=True,
+            timeout=5,
+            cwd=os.path.dirname(os.path.abspath(__file__)),
+        )
         return out.stdout.strip() + ("+dirty" if dirty.stdout.strip() else "") if out.returncode == 0 else None
     except (OSError, subprocess.SubprocessError):
         return None
@@ -35,7 +58,7 @@ def provenance() -> dict:
             versions[name] = None
     devices = jax.devices()
     return {
-        "time_utc": datetime.datetime.now(datetime.timezone.utc).isoformat(timespec="seconds"),
+        "time_utc": datetime.datetime.now(datetime.UTC).isoformat(timespec="seconds"),
         "git_commit": _git_commit(),
         "versions": versions,
         "jax_backend": jax.default_backend(),

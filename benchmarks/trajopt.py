@@ -137,14 +137,18 @@ def bench_task(task_id: str, cfg: BenchConfig, sizes: list[int]) -> dict:
     task = cacto_envs.make_task(task_id)
     config = ILQRConfig.for_task(task_id, control_limited=cfg.control_limited)
     x_all = _start_states(task, max(max(sizes), cfg.ipopt_problems), cfg.seed)
-    print(f"== {task_id}: T={task.horizon} n={task.state_dim} m={task.control_dim} max_iter={config.max_iter}"
-          + (" (control-limited)" if cfg.control_limited else ""))
+    print(
+        f"== {task_id}: T={task.horizon} n={task.state_dim} m={task.control_dim} max_iter={config.max_iter}"
+        + (" (control-limited)" if cfg.control_limited else "")
+    )
     ipopt = None
     if cfg.ipopt_problems:
         ipopt = bench_ipopt(task, np.asarray(x_all[: cfg.ipopt_problems]), hard_bounds=cfg.control_limited)
     if ipopt:
-        print(f"   IPOPT: {ipopt['seconds_per_problem']:.3f} s/problem, success {ipopt['success_rate']:.2f}, "
-              f"mean cost {ipopt['mean_cost']:.4f} ({ipopt['problems']} problems)")
+        print(
+            f"   IPOPT: {ipopt['seconds_per_problem']:.3f} s/problem, success {ipopt['success_rate']:.2f}, "
+            f"mean cost {ipopt['mean_cost']:.4f} ({ipopt['problems']} problems)"
+        )
     rows = []
     for b in sizes:
         row = bench_ilqr(task, x_all[:b], config)
@@ -156,10 +160,13 @@ def bench_task(task_id: str, cfg: BenchConfig, sizes: list[int]) -> dict:
             row["paired_mean_cost_ilqr"] = float(np.mean(costs[:k]))
             row["paired_mean_cost_ipopt"] = float(np.mean(ipopt["costs"][:k]))
         rows.append(row)
-        print(f"   b={b:6d}  {row['problems_per_second']:9.1f} problems/s  run {row['run_seconds']:7.2f} s  "
-              f"compile {row['compile_seconds']:6.1f} s  iters {row['mean_iterations']:6.1f}  "
-              f"success {row['success_rate']:.3f}  cost {row['mean_cost']:.4f}  "
-              + (f"x{row['ipopt_ratio']:.1f} IPOPT" if ipopt else "") + f"  (load {row['load_average_1min']:.1f})")
+        print(
+            f"   b={b:6d}  {row['problems_per_second']:9.1f} problems/s  run {row['run_seconds']:7.2f} s  "
+            f"compile {row['compile_seconds']:6.1f} s  iters {row['mean_iterations']:6.1f}  "
+            f"success {row['success_rate']:.3f}  cost {row['mean_cost']:.4f}  "
+            + (f"x{row['ipopt_ratio']:.1f} IPOPT" if ipopt else "")
+            + f"  (load {row['load_average_1min']:.1f})"
+        )
     return {"task": task_id, "config": dataclasses.asdict(config), "ipopt": ipopt, "ilqr": rows}
 
 
@@ -170,9 +177,24 @@ def _bench_task_in_subprocess(task_id: str, cfg: BenchConfig, out: Path) -> dict
     ran out of memory mappings and a later run died in compilation. A process per task frees them all.
     """
     part = out.with_name(f".{out.stem}.{task_id}.json")
-    args = [sys.executable, "-m", "benchmarks.trajopt", "--tasks", task_id, "--out", str(part), "--no-plot",
-            "--batch-sizes", *map(str, cfg.batch_sizes), "--max-cpu-batch", str(cfg.max_cpu_batch),
-            "--ipopt-problems", str(cfg.ipopt_problems), "--seed", str(cfg.seed)]
+    args = [
+        sys.executable,
+        "-m",
+        "benchmarks.trajopt",
+        "--tasks",
+        task_id,
+        "--out",
+        str(part),
+        "--no-plot",
+        "--batch-sizes",
+        *map(str, cfg.batch_sizes),
+        "--max-cpu-batch",
+        str(cfg.max_cpu_batch),
+        "--ipopt-problems",
+        str(cfg.ipopt_problems),
+        "--seed",
+        str(cfg.seed),
+    ]
     if cfg.control_limited:
         args.append("--control-limited")
     subprocess.run(args, check=True, cwd=Path(__file__).resolve().parent.parent)
@@ -221,8 +243,11 @@ def main(cfg: BenchConfig) -> dict:
         "bench_config": dataclasses.asdict(cfg),
         "provenance": provenance(),
         "skipped_batch_sizes": skipped,
-        "skipped_note": (f"CPU run: batch sizes {skipped} skipped (2 shared cores); pass --max-cpu-batch to run them"
-                         if skipped else ""),
+        "skipped_note": (
+            f"CPU run: batch sizes {skipped} skipped (2 shared cores); pass --max-cpu-batch to run them"
+            if skipped
+            else ""
+        ),
         "dtype": "float32",
         "local_devices": jax.local_device_count(),
         "tasks": [],

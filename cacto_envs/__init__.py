@@ -1,18 +1,18 @@
 """cacto_envs: control tasks written once in pure JAX, viewed as Gymnasium, vector, Brax and CasADi envs.
 
-    import gymnasium as gym
-    import cacto_envs  # registers the Cacto* ids
-    env = gym.make("CactoPointMass-v0")
-    task = cacto_envs.make_task("CactoPointMass-v0")  # the pure-JAX hooks
+import gymnasium as gym
+import cacto_envs  # registers the Cacto* ids
+env = gym.make("CactoPointMass-v0")
+task = cacto_envs.make_task("CactoPointMass-v0")  # the pure-JAX hooks
 """
 
 from cacto_envs.registry import TaskSpec, list_tasks, make_task, register_task, task_spec
 from cacto_envs.task import Task
-from cacto_envs.tasks.point_mass import PointMass, SingleIntegrator
-from cacto_envs.tasks.toy1d import Toy1D
 from cacto_envs.tasks.dubins_car import DubinsCar
 from cacto_envs.tasks.manipulator import Manipulator
+from cacto_envs.tasks.point_mass import PointMass, SingleIntegrator
 from cacto_envs.tasks.reacher import Reacher
+from cacto_envs.tasks.toy1d import Toy1D
 
 for _task in (PointMass, SingleIntegrator, Toy1D, DubinsCar, Manipulator, Reacher):
     register_task(_task)

@@ -102,7 +102,7 @@ class NavigationCost:
     w_b: jax.Array
 
     @classmethod
-    def paper(cls, goal=PAPER_GOAL) -> "NavigationCost":
+    def paper(cls, goal=PAPER_GOAL) -> NavigationCost:
         """The weights and obstacle field of the CACTO papers (the code's weights times its scale 1e-5)."""
         return cls(
             goal=jnp.asarray(goal, dtype=float),

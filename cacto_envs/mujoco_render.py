@@ -71,14 +71,26 @@ def _render_request(mujoco, cache: dict, request: dict) -> np.ndarray:
     scene = renderer.scene
     for geom_type, size, pos, rgba in request["geoms"]:
         if scene.ngeom < scene.maxgeom:
-            mujoco.mjv_initGeom(scene.geoms[scene.ngeom], getattr(mujoco.mjtGeom, geom_type), np.asarray(size),
-                                np.asarray(pos), np.eye(3).ravel(), np.asarray(rgba, dtype=np.float32))
+            mujoco.mjv_initGeom(
+                scene.geoms[scene.ngeom],
+                getattr(mujoco.mjtGeom, geom_type),
+                np.asarray(size),
+                np.asarray(pos),
+                np.eye(3).ravel(),
+                np.asarray(rgba, dtype=np.float32),
+            )
             scene.ngeom += 1
     for width, start, end, rgba in request["segments"]:
         if scene.ngeom < scene.maxgeom:
             geom = scene.geoms[scene.ngeom]
-            mujoco.mjv_initGeom(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, np.zeros(3), np.zeros(3), np.eye(3).ravel(),
-                                np.asarray(rgba, dtype=np.float32))
+            mujoco.mjv_initGeom(
+                geom,
+                mujoco.mjtGeom.mjGEOM_CAPSULE,
+                np.zeros(3),
+                np.zeros(3),
+                np.eye(3).ravel(),
+                np.asarray(rgba, dtype=np.float32),
+            )
             mujoco.mjv_connector(geom, mujoco.mjtGeom.mjGEOM_CAPSULE, width, np.asarray(start), np.asarray(end))
             scene.ngeom += 1
     return np.ascontiguousarray(renderer.render()[..., :3], dtype=np.uint8)
@@ -134,7 +146,10 @@ class _Worker:
         self._stderr = tempfile.TemporaryFile()
         self._proc = subprocess.Popen(
             [sys.executable, "-P", str(pathlib.Path(__file__).resolve()), "--serve"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._stderr, env=env,
+            stdin=subprocess.PIPE,
+            stdout=subprocess.PIPE,
+            stderr=self._stderr,
+            env=env,
         )
         self._finalizer = weakref.finalize(self, _stop, self._proc, self._stderr)
         status, detail = self._receive()
@@ -215,7 +230,7 @@ def gl_backend() -> str:
     )
 
 
-def load_model(task: "Task"):
+def load_model(task: Task):
     """The task's MJCF model (``mujoco.MjModel``), compiled from cacto_envs/assets/<task.mjcf_asset>."""
     asset = getattr(task, "mjcf_asset", None)
     if not asset:
@@ -251,14 +266,14 @@ class MjcfRenderer:
       RuntimeError: no headless OpenGL backend works (see :func:`gl_backend`).
     """
 
-    def __init__(self, task: "Task", size: tuple[int, int] = (480, 480)):
+    def __init__(self, task: Task, size: tuple[int, int] = (480, 480)):
         self.task = task
         self.width, self.height = int(size[0]), int(size[1])
         self.model = load_model(task)
         self._xml = str(ASSETS / task.mjcf_asset)
         self._worker = _Worker(gl_backend())
 
-    def render(self, params: "Params", x, trail=None) -> np.ndarray:
+    def render(self, params: Params, x, trail=None) -> np.ndarray:
         """The picture (uint8 [H, W, 3]) of the model posed at state x; see :func:`render_mjcf`."""
         task, model = self.task, self.model
         x = np.asarray(x, dtype=np.float64)
@@ -273,12 +288,19 @@ class MjcfRenderer:
 
                 points = np.asarray(jax.vmap(lambda s: task.position(s, params))(np.asarray(trail)), np.float64)
                 width = 0.005 * scale
-                segments = [(width, np.append(p, 0.0), np.append(q, 0.0), TRAIL_RGBA)
-                            for p, q in zip(points[:-1], points[1:])]
+                segments = [
+                    (width, np.append(p, 0.0), np.append(q, 0.0), TRAIL_RGBA) for p, q in zip(points[:-1], points[1:])
+                ]
         request = {
-            "xml": self._xml, "width": self.width, "height": self.height, "camera": CAMERA,
-            "qpos": x[: model.nq], "qvel": x[model.nq : model.nq + model.nv], "mocap": mocap,
-            "geoms": geoms, "segments": segments,
+            "xml": self._xml,
+            "width": self.width,
+            "height": self.height,
+            "camera": CAMERA,
+            "qpos": x[: model.nq],
+            "qvel": x[model.nq : model.nq + model.nv],
+            "mocap": mocap,
+            "geoms": geoms,
+            "segments": segments,
         }
         return self._worker.render(request)
 
@@ -286,14 +308,14 @@ class MjcfRenderer:
         """Stop the worker process."""
         self._worker.close()
 
-    def __enter__(self) -> "MjcfRenderer":
+    def __enter__(self) -> MjcfRenderer:
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
 
 
-def render_mjcf(task: "Task", params: "Params", x, size: tuple[int, int] = (480, 480), trail=None) -> np.ndarray:
+def render_mjcf(task: Task, params: Params, x, size: tuple[int, int] = (480, 480), trail=None) -> np.ndarray:
     """An RGB picture (uint8 [H, W, 3]) of the task's MJCF model posed at state x, seen from above.
 
     Args:

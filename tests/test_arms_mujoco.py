@@ -149,8 +149,11 @@ def test_reacher_matches_gymnasium_reacher_model(x64):
     capsule = model.body("body0").id
     np.testing.assert_allclose(model.body_mass[capsule], params.arm.masses[0], rtol=1e-12)
     np.testing.assert_allclose(model.body_inertia[capsule, :2], params.arm.inertias[0], rtol=1e-12)
-    np.testing.assert_allclose(model.body_mass[model.body("body1").id] + model.body_mass[model.body("fingertip").id],
-                               params.arm.masses[1], rtol=1e-12)
+    np.testing.assert_allclose(
+        model.body_mass[model.body("body1").id] + model.body_mass[model.body("fingertip").id],
+        params.arm.masses[1],
+        rtol=1e-12,
+    )
     # Its elbow is limited to +-3 rad and its motors have gear 200: stay inside the limit, apply torques directly.
     q, qd, tau = _random_arm_states(task, 2, seed=11)
     q[:, 1] = np.clip(q[:, 1], -2.9, 2.9)

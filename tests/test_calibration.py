@@ -44,6 +44,8 @@ def test_generated_table_round_trips(tmp_path, monkeypatch):
 def test_built_in_tasks_have_calibrated_budgets():
     for task_id in [t for t in cacto_envs.list_tasks() if t.startswith("Cacto")]:
         budget = trajopt_defaults.ILQR_ITERATION_BUDGETS.get(task_id)
-        assert budget is not None, f"{task_id} has no calibrated budget: run python -m cacto_algo.trajopt.calibration --all --write"
+        assert budget is not None, (
+            f"{task_id} has no calibrated budget: run python -m cacto_algo.trajopt.calibration --all --write"
+        )
         assert ILQRConfig.for_task(task_id).max_iter == budget.naive
         assert ILQRConfig.for_task(task_id, warm_start="actor").max_iter == budget.actor

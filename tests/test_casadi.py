@@ -74,16 +74,26 @@ def test_jacobians_match_jax(case):
     x, u = casadi.SX.sym("x", task.state_dim), casadi.SX.sym("u", task.control_dim)
     f, l, lt = functions.dynamics(x, u), functions.running_cost(x, u), functions.terminal_cost(x)
     jac = casadi.Function(
-        "jacobians", [x, u],
-        [casadi.jacobian(f, x), casadi.jacobian(f, u), casadi.jacobian(l, x), casadi.jacobian(l, u),
-         casadi.jacobian(lt, x)],
+        "jacobians",
+        [x, u],
+        [
+            casadi.jacobian(f, x),
+            casadi.jacobian(f, u),
+            casadi.jacobian(l, x),
+            casadi.jacobian(l, u),
+            casadi.jacobian(lt, x),
+        ],
     )
     with jax.enable_x64(True):
-        want_all = jax.jit(jax.vmap(lambda x, u: (
-            *jax.jacobian(task.dynamics, argnums=(0, 1))(x, u, params),
-            *(g[None] for g in jax.grad(task.running_cost, argnums=(0, 1))(x, u, params)),
-            jax.grad(task.terminal_cost)(x, params)[None],
-        )))(xs[:5], us[:5])
+        want_all = jax.jit(
+            jax.vmap(
+                lambda x, u: (
+                    *jax.jacobian(task.dynamics, argnums=(0, 1))(x, u, params),
+                    *(g[None] for g in jax.grad(task.running_cost, argnums=(0, 1))(x, u, params)),
+                    jax.grad(task.terminal_cost)(x, params)[None],
+                )
+            )
+        )(xs[:5], us[:5])
     for k in range(5):
         got = [np.asarray(a) for a in jac(xs[k], us[k])]
         for g, w in zip(got, want_all):
@@ -97,37 +107,79 @@ def _mass_matrix(q):
 
 
 FUNCTIONS = {
-    "trig_and_special": lambda x: jnp.concatenate([
-        jnp.sin(x), jnp.cos(x), jnp.tan(x), jnp.arctan2(x, x[::-1] + 2.0), jnp.tanh(x), jnp.exp(x),
-        jnp.log1p(x**2), jnp.expm1(x), jnp.sqrt(x**2 + 1.0), lax.rsqrt(x**2 + 1.0), jnp.abs(x) * jnp.sign(x),
-        jnp.power(jnp.abs(x) + 1.0, x), jax.nn.sigmoid(x), jax.nn.softplus(x), jnp.square(x),
-        jnp.arcsinh(x), jnp.log(x**2 + 0.5),
-    ]),
-    "manipulator_linalg": lambda x: jnp.concatenate([
-        jnp.linalg.solve(_mass_matrix(x), jnp.sin(x) - x[::-1]),
-        (jnp.linalg.inv(_mass_matrix(x)) @ x),
-        jnp.linalg.det(_mass_matrix(x))[None],
-        jnp.linalg.cholesky(_mass_matrix(x)).ravel(),
-        jax.scipy.linalg.solve_triangular(jnp.linalg.cholesky(_mass_matrix(x)), x, lower=True),
-        jax.scipy.linalg.solve_triangular(jnp.linalg.cholesky(_mass_matrix(x)).T, x, lower=False, trans=1),
-    ]),
-    "indexing": lambda x: jnp.concatenate([
-        x[jnp.array([2, 0, 2])], x.at[1].set(x[0] * x[2]), x.at[0].add(3.0 * x[1]), x.at[jnp.array([0, 0])].add(x[1]),
-        lax.dynamic_slice(x, (1,), (2,)), lax.dynamic_update_slice(x, x[:2] ** 2, (1,)), jnp.pad(x, (1, 2)),
-        jnp.flip(x), jnp.roll(x, 1), x[::2], jnp.split(x, [1])[1], jnp.tile(x, 2),
-    ]),
-    "select_and_reduce": lambda x: jnp.concatenate([
-        jnp.where(x > 0.1, x, -(x**2)), jnp.clip(x, -0.5, 0.5), jnp.maximum(x, 0.2), jnp.minimum(x, x[::-1]),
-        jnp.stack([jnp.max(x), jnp.min(x), jnp.prod(x), jnp.sum(x), jnp.mean(x), jnp.linalg.norm(x)]),
-        jnp.cumsum(x), jnp.cumprod(x), jnp.where((x > 0) & (x < 1) | ~(x > -1), 1.0, 2.0) * x,
-        jnp.where(jnp.isfinite(x), x, 0.0), jnp.where(x > 0, 1, 0).astype(jnp.float64) * x,
-        jax.nn.logsumexp(x)[None], jax.nn.relu(x), jnp.where(jnp.all(x > -5.0), x, 0.0),
-    ]),
-    "contractions": lambda x: jnp.concatenate([
-        (jnp.outer(x, x) @ x),
-        jnp.einsum("bij,bj->bi", jnp.stack([jnp.outer(x, x), jnp.diag(x)]), jnp.stack([x, x])).ravel(),
-        jnp.dot(x, x)[None], (jnp.arange(3.0)[:, None] * x[None, :]).T.ravel(), jnp.kron(x[:2], x),
-    ]),
+    "trig_and_special": lambda x: jnp.concatenate(
+        [
+            jnp.sin(x),
+            jnp.cos(x),
+            jnp.tan(x),
+            jnp.arctan2(x, x[::-1] + 2.0),
+            jnp.tanh(x),
+            jnp.exp(x),
+            jnp.log1p(x**2),
+            jnp.expm1(x),
+            jnp.sqrt(x**2 + 1.0),
+            lax.rsqrt(x**2 + 1.0),
+            jnp.abs(x) * jnp.sign(x),
+            jnp.power(jnp.abs(x) + 1.0, x),
+            jax.nn.sigmoid(x),
+            jax.nn.softplus(x),
+            jnp.square(x),
+            jnp.arcsinh(x),
+            jnp.log(x**2 + 0.5),
+        ]
+    ),
+    "manipulator_linalg": lambda x: jnp.concatenate(
+        [
+            jnp.linalg.solve(_mass_matrix(x), jnp.sin(x) - x[::-1]),
+            (jnp.linalg.inv(_mass_matrix(x)) @ x),
+            jnp.linalg.det(_mass_matrix(x))[None],
+            jnp.linalg.cholesky(_mass_matrix(x)).ravel(),
+            jax.scipy.linalg.solve_triangular(jnp.linalg.cholesky(_mass_matrix(x)), x, lower=True),
+            jax.scipy.linalg.solve_triangular(jnp.linalg.cholesky(_mass_matrix(x)).T, x, lower=False, trans=1),
+        ]
+    ),
+    "indexing": lambda x: jnp.concatenate(
+        [
+            x[jnp.array([2, 0, 2])],
+            x.at[1].set(x[0] * x[2]),
+            x.at[0].add(3.0 * x[1]),
+            x.at[jnp.array([0, 0])].add(x[1]),
+            lax.dynamic_slice(x, (1,), (2,)),
+            lax.dynamic_update_slice(x, x[:2] ** 2, (1,)),
+            jnp.pad(x, (1, 2)),
+            jnp.flip(x),
+            jnp.roll(x, 1),
+            x[::2],
+            jnp.split(x, [1])[1],
+            jnp.tile(x, 2),
+        ]
+    ),
+    "select_and_reduce": lambda x: jnp.concatenate(
+        [
+            jnp.where(x > 0.1, x, -(x**2)),
+            jnp.clip(x, -0.5, 0.5),
+            jnp.maximum(x, 0.2),
+            jnp.minimum(x, x[::-1]),
+            jnp.stack([jnp.max(x), jnp.min(x), jnp.prod(x), jnp.sum(x), jnp.mean(x), jnp.linalg.norm(x)]),
+            jnp.cumsum(x),
+            jnp.cumprod(x),
+            jnp.where((x > 0) & (x < 1) | ~(x > -1), 1.0, 2.0) * x,
+            jnp.where(jnp.isfinite(x), x, 0.0),
+            jnp.where(x > 0, 1, 0).astype(jnp.float64) * x,
+            jax.nn.logsumexp(x)[None],
+            jax.nn.relu(x),
+            jnp.where(jnp.all(x > -5.0), x, 0.0),
+        ]
+    ),
+    "contractions": lambda x: jnp.concatenate(
+        [
+            (jnp.outer(x, x) @ x),
+            jnp.einsum("bij,bj->bi", jnp.stack([jnp.outer(x, x), jnp.diag(x)]), jnp.stack([x, x])).ravel(),
+            jnp.dot(x, x)[None],
+            (jnp.arange(3.0)[:, None] * x[None, :]).T.ravel(),
+            jnp.kron(x[:2], x),
+        ]
+    ),
 }
 
 

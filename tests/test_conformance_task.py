@@ -65,7 +65,7 @@ def test_gradients_match_central_differences_float64(task_id):
         numeric_fns = {name: _central_difference(f, a, eps=1e-6) for name, (f, a) in checks.items()}
         for seed in range(3):
             x, u = _random_point(task, params, jax.random.PRNGKey(seed))
-            for name, (f, argnum) in checks.items():
+            for name in checks:
                 analytic = jitted[name](x, u)
                 numeric = numeric_fns[name](x, u)
                 assert x.dtype == jnp.float64 and u.dtype == jnp.float64
@@ -161,9 +161,16 @@ class _Diverging(Task):
     dt: float = 0.0
 
     @classmethod
-    def wrap(cls, base: Task, after: int = 3) -> "_Diverging":
-        return cls(base=base, after=after, id="Diverging-" + base.id, state_dim=base.state_dim,
-                   control_dim=base.control_dim, horizon=base.horizon, dt=base.dt)
+    def wrap(cls, base: Task, after: int = 3) -> _Diverging:
+        return cls(
+            base=base,
+            after=after,
+            id="Diverging-" + base.id,
+            state_dim=base.state_dim,
+            control_dim=base.control_dim,
+            horizon=base.horizon,
+            dt=base.dt,
+        )
 
     def default_params(self):
         return self.base.default_params()

@@ -129,7 +129,9 @@ def test_sparse_linearization_equals_dense_hessians():
         running_hessian = jax.hessian(lambda x, u: task.running_cost(x, u, p64), argnums=(0, 1))
         hess = jax.jit(jax.vmap(running_hessian, in_axes=(-1, -1)))
         (hxx, _), (_, huu) = hess(xs[0], us[0])
-        np.testing.assert_allclose(np.moveaxis(np.asarray(dense.luu[0]), -1, 0), _clip_ref(np.asarray(huu), 1e-3),
-                                   atol=1e-10)
-        np.testing.assert_allclose(np.moveaxis(np.asarray(dense.lxx[0]), -1, 0), _clip_ref(np.asarray(hxx), 1e-3),
-                                   atol=1e-10)
+        np.testing.assert_allclose(
+            np.moveaxis(np.asarray(dense.luu[0]), -1, 0), _clip_ref(np.asarray(huu), 1e-3), atol=1e-10
+        )
+        np.testing.assert_allclose(
+            np.moveaxis(np.asarray(dense.lxx[0]), -1, 0), _clip_ref(np.asarray(hxx), 1e-3), atol=1e-10
+        )

@@ -74,8 +74,9 @@ def test_car_step_is_exact_for_constant_acceleration(x64):
     params = task.default_params()
     rng = np.random.default_rng(0)
     for _ in range(5):
-        s0 = np.concatenate([rng.uniform(-10, 10, 2), rng.uniform(-np.pi, np.pi, 1), rng.uniform(-10, 10, 1),
-                             rng.uniform(-3, 3, 1)])
+        s0 = np.concatenate(
+            [rng.uniform(-10, 10, 2), rng.uniform(-np.pi, np.pi, 1), rng.uniform(-10, 10, 1), rng.uniform(-3, 3, 1)]
+        )
         x1 = np.asarray(task.dynamics(jnp.asarray(np.append(s0, 1.0)), jnp.zeros(2), params))
         np.testing.assert_allclose(x1[:5], _rk4(s0, 0.0, 0.0, task.dt), rtol=1e-12, atol=1e-12)
         np.testing.assert_allclose(x1[5], 1.0 + task.dt)

@@ -139,8 +139,11 @@ def main(argv: list[str] | None = None) -> int:
     for task_id in task_ids:
         result = calibrate(cacto_envs.make_task(task_id), n_starts=args.starts, cap=args.cap, seed=args.seed)
         b = result.budget
-        print(f"{task_id:<28} {b.naive:>11} {b.actor:>11} {b.converged_fraction:>10.1%} {b.n_starts:>7} "
-              f"{result.seconds:>8.1f}", flush=True)
+        print(
+            f"{task_id:<28} {b.naive:>11} {b.actor:>11} {b.converged_fraction:>10.1%} {b.n_starts:>7} "
+            f"{result.seconds:>8.1f}",
+            flush=True,
+        )
         updates[task_id] = b
     if args.write:
         print(f"wrote {write_budgets(updates)}")

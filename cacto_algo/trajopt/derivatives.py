@@ -52,7 +52,7 @@ class Linearization:
     lux: jax.Array
     lTx: jax.Array
     lTxx: jax.Array
-    structure: "CostStructure" = dataclasses.field(metadata=dict(static=True))
+    structure: CostStructure = dataclasses.field(metadata=dict(static=True))
     eps: float = dataclasses.field(metadata=dict(static=True))
 
     @property
@@ -95,7 +95,7 @@ class CostStructure:
     xT_used: tuple[int, ...]
 
     @classmethod
-    def dense(cls, task: Task) -> "CostStructure":
+    def dense(cls, task: Task) -> CostStructure:
         n, m = task.state_dim, task.control_dim
         return cls(tuple(range(n)), tuple(range(m)), tuple(range(n)))
 
@@ -178,6 +178,7 @@ def _sub_derivatives(fn, args: tuple[jax.Array, ...], used: tuple[tuple[int, ...
     Returns:
       (grads, hess): grads[a] has shape [|used[a]|]; hess[a][b] has shape [|used[a]|, |used[b]|].
     """
+
     def substitute(arg, u, part):
         # static scalar slices and one stack (no gather/scatter: those broke the batch-minor layout)
         if tuple(u) == tuple(range(arg.shape[0])):
@@ -307,7 +308,7 @@ def dense_leak(
     xs_h, us_h = xs[..., :max_hessians], us[..., :max_hessians]
     (hxx, _), (hux, huu) = over(jax.hessian(run, argnums=(0, 1)))(xs_h[:-1], us_h)
     hT = jax.vmap(jax.hessian(term), in_axes=-1, out_axes=-1)(xs_h[-1])
-    pair = lambda a, b: (a[:, None] | b[None, :])  # noqa: E731
+    pair = lambda a, b: a[:, None] | b[None, :]  # noqa: E731
     leak = jnp.maximum(leak, worst(hxx, pair(out_x, out_x)[None, :, :, None]))
     leak = jnp.maximum(leak, worst(huu, pair(out_u, out_u)[None, :, :, None]))
     leak = jnp.maximum(leak, worst(hux, pair(out_u, out_x)[None, :, :, None]))

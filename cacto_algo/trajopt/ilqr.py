@@ -206,8 +206,13 @@ def _kernel_config(config: ILQRConfig) -> ILQRConfig:
     """``config`` with the fields the compiled loop never reads set to fixed values, so that configs
     differing only in those (the success rule, the compaction schedule) share one compilation."""
     return dataclasses.replace(
-        config, cost_bound=float("inf"), require_convergence=True, compact=True, compact_every=1,
-        compact_factor=1.5, min_bucket=1,
+        config,
+        cost_bound=float("inf"),
+        require_convergence=True,
+        compact=True,
+        compact_every=1,
+        compact_factor=1.5,
+        min_bucket=1,
     )
 
 

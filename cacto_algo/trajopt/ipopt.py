@@ -136,8 +136,7 @@ def solve_ipopt(
     Raises:
       ValueError: x0 or us_init has the wrong shape or a non-finite entry, or the warm start diverges.
     """
-    problem = ipopt_problem(task, params, hard_bounds=hard_bounds, max_iter=max_iter, tol=tol,
-                            print_level=print_level)
+    problem = ipopt_problem(task, params, hard_bounds=hard_bounds, max_iter=max_iter, tol=tol, print_level=print_level)
     return problem.solve(x0, us_init)
 
 
@@ -194,8 +193,8 @@ def _build_problem(task, params, hard_bounds, max_iter, tol, print_level) -> Ipo
     if hard_bounds:
         with jax.enable_x64(True):
             low, high = (np.broadcast_to(np.asarray(b, dtype=np.float64), (m,)) for b in task.control_bounds(params))
-        lbx[n * (horizon + 1):] = np.tile(low, horizon)
-        ubx[n * (horizon + 1):] = np.tile(high, horizon)
+        lbx[n * (horizon + 1) :] = np.tile(low, horizon)
+        ubx[n * (horizon + 1) :] = np.tile(high, horizon)
     return IpoptProblem(task=task, params=functions.params, hard_bounds=hard_bounds, solver=solver, lbx=lbx, ubx=ubx)
 
 

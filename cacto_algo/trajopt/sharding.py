@@ -9,7 +9,7 @@ the while loop (and the host round trip when the solver compacts its batch). One
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 import jax.numpy as jnp

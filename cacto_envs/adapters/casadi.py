@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from typing import Any, Callable, Sequence
+from collections.abc import Callable, Sequence
+from typing import Any
 
 import casadi
 import jax
@@ -40,8 +41,18 @@ from cacto_envs.adapters import casadi_linalg
 from cacto_envs.adapters.casadi_ops import RULES, is_symbolic, to_sx_scalar
 from cacto_envs.task import Params, Task
 
-_CALL_PRIMITIVES = ("jit", "pjit", "closed_call", "core_call", "checkpoint", "remat", "custom_jvp_call",
-                    "custom_vjp_call", "custom_vjp_call_jaxpr", "custom_lin")
+_CALL_PRIMITIVES = (
+    "jit",
+    "pjit",
+    "closed_call",
+    "core_call",
+    "checkpoint",
+    "remat",
+    "custom_jvp_call",
+    "custom_vjp_call",
+    "custom_vjp_call_jaxpr",
+    "custom_lin",
+)
 _LOOP_PRIMITIVES = ("scan", "while", "cond")
 
 
@@ -93,8 +104,9 @@ def casadi_functions(task: Task, params: Params | None = None) -> CasadiTask:
         ident = ident if ident[0].isalpha() else f"task_{ident}"
 
         def build(hook: str, fn: Callable, args: Sequence[np.ndarray], inputs: list[str], output: str):
-            return _to_casadi(fn, args, name=f"{ident}_{hook}", label=f"{task.id} {hook}",
-                              input_names=inputs, output_names=[output])
+            return _to_casadi(
+                fn, args, name=f"{ident}_{hook}", label=f"{task.id} {hook}", input_names=inputs, output_names=[output]
+            )
 
         dynamics = build("dynamics", lambda x, u: task.dynamics(x, u, params), (x, u), ["x", "u"], "x_next")
         running = build("running_cost", lambda x, u: task.running_cost(x, u, params), (x, u), ["x", "u"], "l")
@@ -138,8 +150,9 @@ def _to_casadi(fn, args, *, name, label, input_names, output_names) -> casadi.Fu
     symbols = [casadi.SX.sym(n, int(a.size)) for n, a in zip(input_names, args)]
     values = [_elements(s, a.shape) for s, a in zip(symbols, args)]
     outs = eval_jaxpr(closed.jaxpr, closed.consts, values, label)
-    columns = [casadi.vertcat(*[to_sx_scalar(e) for e in np.asarray(o).flat]) if np.size(o) else casadi.SX(0, 1)
-               for o in outs]
+    columns = [
+        casadi.vertcat(*[to_sx_scalar(e) for e in np.asarray(o).flat]) if np.size(o) else casadi.SX(0, 1) for o in outs
+    ]
     output_names = list(output_names) if output_names is not None else [f"o{k}" for k in range(len(outs))]
     return casadi.Function(name, symbols, columns, input_names, output_names)
 
@@ -202,7 +215,7 @@ def _eval_call(eqn, invals: list, label: str) -> list:
     if inner is None:
         raise NotImplementedError(f"CasADi adapter: primitive {eqn.primitive.name!r} (in {label}) has no inner jaxpr")
     jaxpr, consts = (inner.jaxpr, inner.consts) if isinstance(inner, jcore.ClosedJaxpr) else (inner, ())
-    args = invals[len(invals) - len(jaxpr.invars):]  # leading operands, if any, are consts of a rule we ignore
+    args = invals[len(invals) - len(jaxpr.invars) :]  # leading operands, if any, are consts of a rule we ignore
     return eval_jaxpr(jaxpr, consts, args, label)
 
 

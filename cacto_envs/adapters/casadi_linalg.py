@@ -14,7 +14,7 @@ Notation: A [..., m, m] (leading batch dims), b [..., m, k]; symbolic values are
 from __future__ import annotations
 
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import casadi
 import numpy as np
@@ -83,7 +83,7 @@ def custom_linear_solve(eqn, invals, evaluate: Callable) -> list:
     """x solving matvec(x) = b; ``evaluate(jaxpr, consts, args)`` interprets a jaxpr (see the module docstring)."""
     lengths, jaxprs = eqn.params["const_lengths"], eqn.params["jaxprs"]
     matvec_consts = invals[: lengths.matvec]
-    b = invals[sum(lengths):]
+    b = invals[sum(lengths) :]
     shapes = [np.shape(v) for v in b]
     sizes = [int(math.prod(s)) for s in shapes]
     n = sum(sizes)

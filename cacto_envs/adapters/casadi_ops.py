@@ -12,7 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
-from typing import Callable
+from collections.abc import Callable
 
 import casadi
 import jax
@@ -234,9 +234,7 @@ RULES["squeeze"] = lambda eqn, invals: np.squeeze(symbolic(invals[0]), axis=tupl
 RULES["expand_dims"] = lambda eqn, invals: np.expand_dims(symbolic(invals[0]), tuple(eqn.params["dimensions"]))
 RULES["transpose"] = lambda eqn, invals: np.transpose(symbolic(invals[0]), eqn.params["permutation"])
 RULES["rev"] = lambda eqn, invals: np.flip(symbolic(invals[0]), axis=tuple(eqn.params["dimensions"]))
-RULES["concatenate"] = lambda eqn, invals: np.concatenate(
-    [symbolic(v) for v in invals], axis=eqn.params["dimension"]
-)
+RULES["concatenate"] = lambda eqn, invals: np.concatenate([symbolic(v) for v in invals], axis=eqn.params["dimension"])
 
 
 # ---- data movement with constant indices, evaluated by JAX on element ids -----------------------------------

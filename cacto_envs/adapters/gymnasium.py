@@ -32,7 +32,7 @@ class _Kernels(NamedTuple):
     reset_from: Any
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _single_kernels(task: Task) -> _Kernels:
     """Jitted single-env functions, compiled once per task (tasks are frozen and hashable)."""
 
@@ -50,7 +50,7 @@ def _single_kernels(task: Task) -> _Kernels:
     )
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _vector_kernels(task: Task) -> _Kernels:
     """Jitted, vmapped functions of the vector env (params shared by all sub-envs)."""
 

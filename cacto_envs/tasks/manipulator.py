@@ -11,8 +11,8 @@ import jax.numpy as jnp
 
 from cacto_envs import costs
 from cacto_envs.task import rejection_sample
-from cacto_envs.tasks.navigation import NavigationTask
 from cacto_envs.tasks import planar_arm
+from cacto_envs.tasks.navigation import NavigationTask
 
 MANIPULATOR_GOAL = (-20.0, 0.0)
 

@@ -66,16 +66,11 @@ class LinkInertia:
     com: float
     inertia: float
 
-    def merged(self, other: "LinkInertia") -> "LinkInertia":
+    def merged(self, other: LinkInertia) -> LinkInertia:
         """The single rigid body made of ``self`` and ``other`` on the same link (parallel-axis theorem)."""
         mass = self.mass + other.mass
         com = (self.mass * self.com + other.mass * other.com) / mass
-        inertia = (
-            self.inertia
-            + self.mass * (self.com - com) ** 2
-            + other.inertia
-            + other.mass * (other.com - com) ** 2
-        )
+        inertia = self.inertia + self.mass * (self.com - com) ** 2 + other.inertia + other.mass * (other.com - com) ** 2
         return LinkInertia(mass=mass, com=com, inertia=inertia)
 
 
