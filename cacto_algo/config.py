@@ -83,7 +83,7 @@ class ILQRConfig:
         object.__setattr__(self, "step_sizes", tuple(float(a) for a in self.step_sizes))
 
     @classmethod
-    def for_task(cls, task_id: str, warm_start: WarmStart = "naive", **overrides) -> "ILQRConfig":
+    def for_task(cls, task_id: str, warm_start: WarmStart = "naive", **overrides) -> ILQRConfig:
         """The default config of a task: ``max_iter`` from the calibrated table (``trajopt_defaults``).
 
         Args:
@@ -102,3 +102,171 @@ class ILQRConfig:
             fields["max_iter"] = budget.naive if warm_start == "naive" else budget.actor
         fields.update(overrides)
         return cls(**fields)
+
+
+# ---- the CACTO family ------------------------------------------------------------------------------------
+
+CRITIC_ACTIVATIONS = ("siren", "relu", "elu")
+CRITIC_LOSSES = ("value", "sobolev")
+ALGORITHMS = ("cacto", "cacto-sl")
+
+
+@dataclasses.dataclass(frozen=True)
+class NetworkConfig:
+    """Architectures of the critic (value network) and the actor (policy network).
+
+    Attributes:
+      critic_widths: hidden widths of the critic, then one linear output (reference: 64, 64, 128, 128).
+      critic_activation: "siren" (sine, CACTO-SL's choice), "relu" (the original CACTO) or "elu".
+      siren_omega0: SIREN's frequency omega_0: hidden layers compute sin(omega_0 (W h + b)).
+      siren_c: SIREN's init constant: kernels ~ U(+-sqrt(c / fan_in) / omega_0).
+      actor_widths: hidden widths of the actor (reference: 256, 256).
+      actor_leaky_slope: the actor's leaky-ReLU slope (reference: 0.3). The output is tanh(.), the Gymnasium
+        action in [-1, 1]^m, mapped linearly to the physical bounds (tanh * u_max for symmetric bounds).
+    """
+
+    critic_widths: tuple[int, ...] = (64, 64, 128, 128)
+    critic_activation: str = "siren"
+    siren_omega0: float = 1.0
+    siren_c: float = 6.0
+    actor_widths: tuple[int, ...] = (256, 256)
+    actor_leaky_slope: float = 0.3
+
+    def __post_init__(self):
+        if self.critic_activation not in CRITIC_ACTIVATIONS:
+            raise ValueError(f"critic_activation must be one of {CRITIC_ACTIVATIONS}, got {self.critic_activation!r}")
+        for name in ("critic_widths", "actor_widths"):
+            widths = tuple(int(w) for w in getattr(self, name))
+            if not widths or min(widths) < 1:
+                raise ValueError(f"{name} must be a non-empty tuple of positive ints, got {getattr(self, name)}")
+            object.__setattr__(self, name, widths)
+        if self.siren_omega0 <= 0 or self.siren_c <= 0:
+            raise ValueError("siren_omega0 and siren_c must be > 0")
+
+
+@dataclasses.dataclass(frozen=True)
+class CactoConfig:
+    """One CACTO-family training run (``cacto_algo.train``). Build it with :meth:`for_task`.
+
+    The configurations of the papers differ only in these fields:
+      * ``cacto``    (CACTO, RA-L 2023): ReLU critic, plain value loss.
+      * ``cacto-sl`` (CACTO-SL, L4DC 2024): SIREN critic, Sobolev loss (value + value-gradient matching).
+
+    Attributes:
+      algo: the name of the configuration ("cacto" or "cacto-sl"), written next to every result.
+      network: critic and actor architectures.
+      critic_loss: "value" (mean (y - V)^2) or "sobolev" (adds the logsym value-gradient term).
+      gradient_weight: k_s, the ONE Sobolev weight; it scales the GRADIENT term:
+        loss = mean[(y - V)^2 + k_s |logsym(Vbar_x) - logsym(S_x dV/dx)|^2]. The papers' value is 1e3 (the
+        authors' code writes the same balance as 1 on the gradient term and 1e-3 on the value term; AdamW is
+        invariant to a global loss scale, so the two are the same optimization up to Adam's epsilon).
+      to_problems: N, the TO problems solved per iteration.
+      total_updates: the budget of gradient steps (each: critic step, actor step, target update).
+      updates_schedule: K per iteration, the "increasing number of updates" of CACTO-SL; the last entry
+        repeats; the last iteration is cut to the remaining budget.
+      td_n: n of the TD(n) targets.
+      batch_size: samples per gradient step.
+      buffer_size: replay-buffer capacity in samples (a ring; each TO solution gives T + 1 samples).
+      actor_lr, critic_lr: AdamW learning rates.
+      actor_weight_decay, critic_weight_decay: AdamW (decoupled) weight decays.
+      target_rate: tau of the soft target-critic update, target <- target + tau (critic - target).
+      chunk: gradient steps per compiled ``lax.scan`` call; the Python loop between two calls only updates
+        the progress bar and checks the time budget, so K need not be a multiple of it (speed-neutral).
+      eval_every: evaluate (policy-warm-started TO on the evaluation set) every this many iterations; the
+        last iteration is always evaluated.
+      max_minutes: optional wall-time budget; training stops after the first update chunk past it (then it
+        evaluates and checkpoints). None: the update budget alone.
+      keep_checkpoints: how many checkpoints the run directory keeps (the newest).
+    """
+
+    algo: str = "cacto-sl"
+    network: NetworkConfig = NetworkConfig()
+    critic_loss: str = "sobolev"
+    gradient_weight: float = 1e3
+    to_problems: int = 300
+    total_updates: int = 30_000
+    updates_schedule: tuple[int, ...] = (1000, 4000, 7000, 10000, 13000, 15000)
+    td_n: int = 50
+    batch_size: int = 2048
+    buffer_size: int = 2**17
+    actor_lr: float = 1e-3
+    critic_lr: float = 5e-4
+    actor_weight_decay: float = 1e-3
+    critic_weight_decay: float = 1e-1
+    target_rate: float = 1e-3
+    chunk: int = 500
+    eval_every: int = 1
+    max_minutes: float | None = None
+    keep_checkpoints: int = 2
+
+    def __post_init__(self):
+        if self.critic_loss not in CRITIC_LOSSES:
+            raise ValueError(f"critic_loss must be one of {CRITIC_LOSSES}, got {self.critic_loss!r}")
+        positive = (
+            "to_problems",
+            "total_updates",
+            "td_n",
+            "batch_size",
+            "buffer_size",
+            "chunk",
+            "eval_every",
+            "keep_checkpoints",
+        )
+        for name in positive:
+            value = getattr(self, name)
+            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        schedule = tuple(int(k) for k in self.updates_schedule)
+        if not schedule or min(schedule) < 1:
+            raise ValueError(f"updates_schedule must be a non-empty tuple of positive ints, got {schedule}")
+        object.__setattr__(self, "updates_schedule", schedule)
+        for name in ("actor_lr", "critic_lr"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
+        for name in ("actor_weight_decay", "critic_weight_decay", "gradient_weight"):
+            if not getattr(self, name) >= 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
+        if not 0 < self.target_rate <= 1:
+            raise ValueError(f"target_rate must be in (0, 1], got {self.target_rate}")
+        if self.max_minutes is not None and not self.max_minutes > 0:
+            raise ValueError(f"max_minutes must be > 0 (or None), got {self.max_minutes}")
+
+    def updates_at(self, iteration: int) -> int:
+        """K of iteration ``iteration`` (0-based) before the cut to the remaining budget."""
+        return self.updates_schedule[min(iteration, len(self.updates_schedule) - 1)]
+
+    @classmethod
+    def for_task(cls, task_id: str, algo: str = "cacto-sl", **overrides) -> CactoConfig:
+        """The configuration ``algo`` with the per-task defaults (``cacto_algo.algo_defaults``) for ``task_id``.
+
+        Args:
+          task_id: a task id; one missing from the table gets ``algo_defaults.GENERIC``.
+          algo: "cacto" or "cacto-sl".
+          **overrides: any field; ``network`` may also be given as a dict of NetworkConfig fields.
+        """
+        from cacto_algo import algo_defaults
+
+        if algo not in ALGORITHMS:
+            raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGORITHMS)}")
+        fields = dict(algo_defaults.ALGORITHM_PRESETS[algo])
+        fields.update(dataclasses.asdict(algo_defaults.TASK_DEFAULTS.get(task_id, algo_defaults.GENERIC)))
+        network = dict(fields.pop("network", {}))
+        if isinstance(overrides.get("network"), dict):
+            network.update(overrides.pop("network"))
+        fields.update(overrides)
+        if not isinstance(fields.get("network"), NetworkConfig):
+            fields["network"] = NetworkConfig(**network)
+        return cls(algo=algo, **fields)
+
+    def to_dict(self) -> dict:
+        """JSON-ready (tuples become lists)."""
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> CactoConfig:
+        """The inverse of :meth:`to_dict`."""
+        d = dict(d)
+        net = dict(d.pop("network"))
+        net = {k: tuple(v) if isinstance(v, list) else v for k, v in net.items()}
+        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
+        return cls(network=NetworkConfig(**net), **d)

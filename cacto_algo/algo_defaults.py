@@ -1,0 +1,43 @@
+"""Per-task defaults of the CACTO family and the presets of its configurations (data, not code).
+
+``TASK_DEFAULTS`` holds the numbers of the authors' JAX code (reference/algorithm.md, "Per-task numbers"):
+TO problems per iteration N, total updates, TD n, batch, replay size, weight decays. ``GENERIC`` is what a task
+missing from the table (a third party's) gets. ``ALGORITHM_PRESETS`` is what distinguishes CACTO from
+CACTO-SL. ``CactoConfig.for_task`` merges preset, task row and user overrides, in that order.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class TaskDefaults:
+    """The per-task fields of a CactoConfig."""
+
+    to_problems: int
+    total_updates: int
+    td_n: int
+    batch_size: int
+    buffer_size: int
+    actor_weight_decay: float = 1e-3
+    critic_weight_decay: float = 1e-1
+
+
+TASK_DEFAULTS: dict[str, TaskDefaults] = {
+    "CactoSingleIntegrator-v0": TaskDefaults(200, 25_000, 25, 2048, 2**16),
+    "CactoPointMass-v0": TaskDefaults(300, 30_000, 50, 2048, 2**17),
+    "CactoDubinsCar-v0": TaskDefaults(500, 200_000, 50, 2048, 2**16, actor_weight_decay=1e-2),
+    "CactoManipulator-v0": TaskDefaults(550, 330_000, 50, 1024, 2**17),
+    "CactoReacher-v0": TaskDefaults(250, 150_000, 62, 2048, 2**17),
+    # not in the authors' code: our choice for the 1-D illustration (horizon 100 steps)
+    "CactoToy1D-v0": TaskDefaults(100, 5_000, 25, 512, 2**15),
+}
+
+#: A task missing from the table (a third party's): a mid-sized run.
+GENERIC = TaskDefaults(200, 20_000, 25, 1024, 2**16)
+
+ALGORITHM_PRESETS: dict[str, dict] = {
+    "cacto": {"critic_loss": "value", "network": {"critic_activation": "relu"}},
+    "cacto-sl": {"critic_loss": "sobolev", "network": {"critic_activation": "siren"}},
+}

@@ -1,0 +1,100 @@
+"""The CACTO losses as pure functions of (parameters, batch) returning (loss, metrics).
+
+Notation: x the task state (t last), V(x) = critic(observation(x)) (networks.state_value), mu(x) the actor's
+action in [-1, 1]^m, u = action_to_control(mu(x)) the physical control, f the dynamics, l the running cost.
+A batch holds, per sample, Vbar (partial cost-to-go), x_boot, done, Vbar_x (iLQR's value gradient), terminal
+(see buffer.py).
+
+Critic (TD(n) with a target critic V'):
+  y = Vbar + (1 - done) V'(x_boot)                                  (no gradient through y)
+  value loss   (CACTO):     mean (y - V(x))^2
+  Sobolev loss (CACTO-SL):  mean [ (y - V(x))^2 + k_s |logsym(Vbar_x) - logsym(S_x dV/dx)|^2 ]
+  logsym(z) = sign(z) log(1 + |z|) compresses the gradients' range (they span orders of magnitude near the
+  obstacles); S_x drops the time component: TO gives no dV/dt (its V_x[t] is not a costate of anything we train).
+Actor (model-based: the gradient flows through the task's own f and l, not through samples):
+  mean over non-terminal samples of Q(x, mu(x)) = l(x, u) + V(f(x, u)),  u = action_to_control(mu(x)).
+  The authors' code linearized this Q around the current action (fixed dV and df/du); here the exact Q is
+  differentiated, which is the same to first order and needs no second copy of the dynamics' Jacobian.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+
+from cacto_algo import networks
+from cacto_algo.buffer import Batch
+from cacto_algo.config import NetworkConfig
+from cacto_envs import functional
+from cacto_envs.task import Params, Task
+
+
+def logsym(z: jax.Array) -> jax.Array:
+    """sign(z) log(1 + |z|): odd, identity near 0, logarithmic in the tails."""
+    return jnp.sign(z) * jnp.log1p(jnp.abs(z))
+
+
+def td_target(net: NetworkConfig, target_layers, normalizer, task: Task, params: Params, batch: Batch) -> jax.Array:
+    """y = Vbar + (1 - done) V'(x_boot), [S], without gradient."""
+    v_boot = jax.vmap(lambda x: networks.state_value(net, target_layers, normalizer, task, params, x))(batch.x_boot)
+    y = batch.cost_to_go + jnp.where(batch.done, 0.0, v_boot)
+    return jax.lax.stop_gradient(y)
+
+
+def critic_loss(
+    layers,
+    target_layers,
+    normalizer,
+    batch: Batch,
+    *,
+    net: NetworkConfig,
+    task: Task,
+    params: Params,
+    sobolev: bool,
+    gradient_weight: float,
+):
+    """The critic loss (value or Sobolev, see the module docstring) and its metrics.
+
+    Returns:
+      (loss, {"critic_loss", "value_error", "gradient_error"}): value_error = mean (y - V)^2,
+      gradient_error = mean |logsym(Vbar_x) - logsym(S_x dV/dx)|^2 (computed, and logged, for both losses).
+    """
+    y = td_target(net, target_layers, normalizer, task, params, batch)
+    value_and_grad = jax.vmap(
+        jax.value_and_grad(lambda x: networks.state_value(net, layers, normalizer, task, params, x))
+    )
+    v, dv_dx = value_and_grad(batch.x)
+    value_error = jnp.mean((y - v) ** 2)
+    diff = logsym(batch.value_grad[:, :-1]) - logsym(dv_dx[:, :-1])
+    gradient_error = jnp.mean(jnp.sum(diff**2, axis=-1))
+    if sobolev:
+        loss = value_error + gradient_weight * gradient_error
+    else:
+        loss = value_error
+        gradient_error = jax.lax.stop_gradient(gradient_error)
+    return loss, {"critic_loss": loss, "value_error": value_error, "gradient_error": gradient_error}
+
+
+def q_value(
+    actor_layers, critic_layers, normalizer, x: jax.Array, *, net: NetworkConfig, task: Task, params: Params
+) -> jax.Array:
+    """Q(x, mu(x)) = l(x, u) + V(f(x, u)) for one state, u the actor's physical control."""
+    action = networks.actor_apply(net, actor_layers, normalizer, task.observation(x, params))
+    u = functional.action_to_control(task, params, action)
+    x_next = task.dynamics(x, u, params)
+    return task.running_cost(x, u, params) + networks.state_value(net, critic_layers, normalizer, task, params, x_next)
+
+
+def actor_loss(
+    actor_layers, critic_layers, normalizer, batch: Batch, *, net: NetworkConfig, task: Task, params: Params
+):
+    """mean Q(x, mu(x)) over the non-terminal samples of the batch, and its metrics."""
+    q = jax.vmap(lambda x: q_value(actor_layers, critic_layers, normalizer, x, net=net, task=task, params=params))(
+        batch.x
+    )
+    weight = (~batch.terminal).astype(q.dtype)
+    loss = jnp.sum(weight * q) / jnp.maximum(jnp.sum(weight), 1.0)
+    return loss, {"actor_loss": loss}
+
+
+__all__ = ["logsym", "td_target", "critic_loss", "q_value", "actor_loss"]

@@ -1,0 +1,175 @@
+"""The critic (value network) and the actor (policy network) as (init, apply) pairs of pure functions.
+
+Parameters are plain pytrees: a list of layers ``{"w": [fan_in, fan_out], "b": [fan_out]}``. Every apply function
+is UNBATCHED (one observation); batch with ``jax.vmap``. Both networks see ``task.observation(x)``, normalized
+INSIDE the network by a per-task :class:`InputNormalizer` (a constant of the run, never trained):
+obs_n = (obs - center) / half_range, so each input lies in about [-1, 1] (time included: t in [0, T dt] maps to
+[-1, 1]).
+
+Critic V(obs): hidden layers of ``critic_widths``, then one linear output.
+  * "siren": h' = sin(omega_0 (W h + b)); kernels ~ U(+-sqrt(c / fan_in) / omega_0) (Sitzmann et al. 2020,
+    with omega_0 = 1 and c = 6 as in CACTO-SL); biases ~ U(+-1 / sqrt(fan_in)).
+  * "relu", "elu": He-uniform kernels, zero biases.
+Actor mu(obs): hidden layers of ``actor_widths`` with leaky ReLU (slope 0.3), then tanh: the Gymnasium action in
+[-1, 1]^m; ``functional.action_to_control`` maps it linearly to the physical bounds (tanh * u_max when the
+bounds are symmetric, the reference's form).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+
+from cacto_algo.config import NetworkConfig
+from cacto_envs.task import Params, Task
+
+Layers = list  # [{"w": [i, o], "b": [o]}, ...]
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class InputNormalizer:
+    """obs_n = (obs - center) / half_range (arrays [obs_dim])."""
+
+    center: jax.Array
+    half_range: jax.Array
+
+    def __call__(self, obs: jax.Array) -> jax.Array:
+        return (obs - self.center) / self.half_range
+
+
+def input_normalizer(task: Task, params: Params, n_samples: int = 4096, seed: int = 0) -> InputNormalizer:
+    """The per-task input scale, derived from the task's hooks only (so a third-party task gets one too).
+
+    Observations of ``n_samples`` start states from ``task.sample_initial_state`` whose time component (the last
+    state entry, by the Task contract) is redrawn uniformly in [0, T dt]; each observation component is mapped from
+    its [min, max] over those samples to [-1, 1]. A component that is constant over them (half-range below 1e-6,
+    e.g. a velocity that always starts at rest) is only centred (half-range 1).
+    """
+    k_states, k_time = jax.random.split(jax.random.PRNGKey(seed))
+    x0s = jax.vmap(lambda k: task.sample_initial_state(k, params))(jax.random.split(k_states, n_samples))
+    t = jax.random.uniform(k_time, (n_samples,), x0s.dtype, 0.0, task.horizon * task.dt)
+    xs = x0s.at[:, -1].set(t)
+    xs = xs.at[0, -1].set(0.0).at[1, -1].set(task.horizon * task.dt)  # the exact time range
+    obs = jax.vmap(lambda x: task.observation(x, params))(xs)
+    low, high = jnp.min(obs, axis=0), jnp.max(obs, axis=0)
+    half = 0.5 * (high - low)
+    return InputNormalizer(center=0.5 * (high + low), half_range=jnp.where(half > 1e-6, half, 1.0))
+
+
+# ---- layers ----------------------------------------------------------------------------------------------
+
+
+def _uniform(key, shape, bound):
+    return jax.random.uniform(key, shape, jnp.float32, -bound, bound)
+
+
+def _init_layers(key: jax.Array, sizes: list[int], kernel_bound, bias_bound) -> Layers:
+    layers = []
+    for fan_in, fan_out in zip(sizes[:-1], sizes[1:]):
+        key, kw, kb = jax.random.split(key, 3)
+        b_bound = bias_bound(fan_in)
+        bias = _uniform(kb, (fan_out,), b_bound) if b_bound > 0 else jnp.zeros((fan_out,), jnp.float32)
+        layers.append({"w": _uniform(kw, (fan_in, fan_out), kernel_bound(fan_in)), "b": bias})
+    return layers
+
+
+def _he_bound(fan_in: int) -> float:
+    return math.sqrt(6.0 / fan_in)
+
+
+# ---- critic ----------------------------------------------------------------------------------------------
+
+
+def critic_init(key: jax.Array, config: NetworkConfig, obs_dim: int) -> Layers:
+    """Critic parameters for inputs of size ``obs_dim`` (see the module docstring for the initializations)."""
+    sizes = [obs_dim, *config.critic_widths]
+    k_hidden, k_out = jax.random.split(key)
+    if config.critic_activation == "siren":
+        bound = lambda fan_in: math.sqrt(config.siren_c / fan_in) / config.siren_omega0  # noqa: E731
+        hidden = _init_layers(k_hidden, sizes, bound, lambda fan_in: 1.0 / math.sqrt(fan_in))
+    else:
+        hidden = _init_layers(k_hidden, sizes, _he_bound, lambda fan_in: 0.0)
+    out = _init_layers(k_out, [sizes[-1], 1], lambda fan_in: math.sqrt(1.0 / fan_in), lambda fan_in: 0.0)
+    return hidden + out
+
+
+def _critic_activation(config: NetworkConfig):
+    if config.critic_activation == "siren":
+        omega0 = config.siren_omega0
+        return lambda z: jnp.sin(omega0 * z)
+    return {"relu": jax.nn.relu, "elu": jax.nn.elu}[config.critic_activation]
+
+
+def critic_apply(config: NetworkConfig, layers: Layers, normalizer: InputNormalizer, obs: jax.Array) -> jax.Array:
+    """V(obs), a scalar, for one observation [obs_dim]."""
+    act = _critic_activation(config)
+    h = normalizer(obs)
+    for layer in layers[:-1]:
+        h = act(h @ layer["w"] + layer["b"])
+    return (h @ layers[-1]["w"] + layers[-1]["b"])[0]
+
+
+def state_value(
+    config: NetworkConfig, layers: Layers, normalizer: InputNormalizer, task: Task, params: Params, x: jax.Array
+) -> jax.Array:
+    """V(x) = critic(observation(x)): the critic as a function of the task STATE (what TO's V_x refers to)."""
+    return critic_apply(config, layers, normalizer, task.observation(x, params))
+
+
+# ---- actor -----------------------------------------------------------------------------------------------
+
+
+def actor_init(key: jax.Array, config: NetworkConfig, obs_dim: int, control_dim: int) -> Layers:
+    """Actor parameters: He-uniform hidden kernels (leaky ReLU), a small output layer (tanh starts unsaturated)."""
+    k_hidden, k_out = jax.random.split(key)
+    hidden = _init_layers(k_hidden, [obs_dim, *config.actor_widths], _he_bound, lambda fan_in: 0.0)
+    out = _init_layers(
+        k_out, [config.actor_widths[-1], control_dim], lambda fan_in: 0.1 / math.sqrt(fan_in), lambda fan_in: 0.0
+    )
+    return hidden + out
+
+
+def actor_apply(config: NetworkConfig, layers: Layers, normalizer: InputNormalizer, obs: jax.Array) -> jax.Array:
+    """mu(obs): the action in [-1, 1]^m (the Gymnasium action space) for one observation [obs_dim]."""
+    h = normalizer(obs)
+    for layer in layers[:-1]:
+        h = jax.nn.leaky_relu(h @ layer["w"] + layer["b"], negative_slope=config.actor_leaky_slope)
+    return jnp.tanh(h @ layers[-1]["w"] + layers[-1]["b"])
+
+
+def actor_policy(config: NetworkConfig, layers: Layers, normalizer: InputNormalizer, obs: jax.Array) -> jax.Array:
+    """The actor over a batch of observations [B, obs_dim] -> actions [B, m] (the signature evaluation expects;
+    wrap it as ``jax.tree_util.Partial(actor_policy, config, layers, normalizer)``)."""
+    return jax.vmap(lambda o: actor_apply(config, layers, normalizer, o))(obs)
+
+
+@functools.cache
+def _policy_of(config: NetworkConfig):
+    return functools.partial(actor_policy, config)
+
+
+def make_policy(config: NetworkConfig, layers: Layers, normalizer: InputNormalizer) -> jax.tree_util.Partial:
+    """The actor as a policy pytree: ``policy(obs [B, obs_dim]) -> actions [B, m]``.
+
+    The function part is one object per config (cached), the weights are leaves: jitted code that takes the
+    policy as an argument compiles once and is reused for every new set of weights of the same shapes.
+    """
+    return jax.tree_util.Partial(_policy_of(config), layers, normalizer)
+
+
+__all__ = [
+    "InputNormalizer",
+    "input_normalizer",
+    "critic_init",
+    "critic_apply",
+    "state_value",
+    "actor_init",
+    "actor_apply",
+    "actor_policy",
+    "make_policy",
+]

@@ -1,0 +1,123 @@
+"""The update phase: the training state and K gradient steps as one compiled ``lax.scan``.
+
+One gradient step (reference/algorithm.md, step 3), on one uniformly sampled batch:
+  1. critic step   (losses.critic_loss, AdamW),
+  2. actor step    (losses.actor_loss with the JUST-UPDATED critic, AdamW),
+  3. target update V' <- V' + tau (V - V').
+``run_updates`` scans ``steps`` of them inside one jit; the buffer is an argument, not a carry (it does not
+change during the phase), so it is never copied.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import optax
+
+from cacto_algo import buffer as replay
+from cacto_algo import losses, networks
+from cacto_algo.config import CactoConfig
+from cacto_envs.task import Params, Task
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Networks:
+    """The trained weights: critic V, target critic V', actor mu, their optimizer states, the input scale."""
+
+    critic: list
+    target_critic: list
+    actor: list
+    critic_opt: optax.OptState
+    actor_opt: optax.OptState
+    normalizer: networks.InputNormalizer
+
+
+def optimizers(config: CactoConfig) -> tuple[optax.GradientTransformation, optax.GradientTransformation]:
+    """(critic, actor) AdamW optimizers with the config's learning rates and decoupled weight decays."""
+    critic = optax.adamw(config.critic_lr, weight_decay=config.critic_weight_decay)
+    actor = optax.adamw(config.actor_lr, weight_decay=config.actor_weight_decay)
+    return critic, actor
+
+
+def init_networks(key: jax.Array, config: CactoConfig, task: Task, params: Params) -> Networks:
+    """Fresh weights (the target critic starts equal to the critic) and optimizer states."""
+    k_critic, k_actor = jax.random.split(key)
+    obs_dim = task.observation_dim
+    critic = networks.critic_init(k_critic, config.network, obs_dim)
+    actor = networks.actor_init(k_actor, config.network, obs_dim, task.control_dim)
+    tx_critic, tx_actor = optimizers(config)
+    return Networks(
+        critic=critic,
+        target_critic=jax.tree_util.tree_map(jnp.copy, critic),
+        actor=actor,
+        critic_opt=tx_critic.init(critic),
+        actor_opt=tx_actor.init(actor),
+        normalizer=networks.input_normalizer(task, params),
+    )
+
+
+def gradient_step(
+    nets: Networks, batch: replay.Batch, *, config: CactoConfig, task: Task, params: Params
+) -> tuple[Networks, dict]:
+    """One critic step, one actor step, one target update (see the module docstring)."""
+    tx_critic, tx_actor = optimizers(config)
+    net = config.network
+    critic_fn = functools.partial(
+        losses.critic_loss,
+        net=net,
+        task=task,
+        params=params,
+        sobolev=config.critic_loss == "sobolev",
+        gradient_weight=config.gradient_weight,
+    )
+    (_, c_metrics), c_grads = jax.value_and_grad(critic_fn, has_aux=True)(
+        nets.critic, nets.target_critic, nets.normalizer, batch
+    )
+    c_updates, critic_opt = tx_critic.update(c_grads, nets.critic_opt, nets.critic)
+    critic = optax.apply_updates(nets.critic, c_updates)
+
+    actor_fn = functools.partial(losses.actor_loss, net=net, task=task, params=params)
+    (_, a_metrics), a_grads = jax.value_and_grad(actor_fn, has_aux=True)(nets.actor, critic, nets.normalizer, batch)
+    a_updates, actor_opt = tx_actor.update(a_grads, nets.actor_opt, nets.actor)
+    actor = optax.apply_updates(nets.actor, a_updates)
+
+    tau = config.target_rate
+    target = jax.tree_util.tree_map(lambda t, c: t + tau * (c - t), nets.target_critic, critic)
+    new = Networks(
+        critic=critic,
+        target_critic=target,
+        actor=actor,
+        critic_opt=critic_opt,
+        actor_opt=actor_opt,
+        normalizer=nets.normalizer,
+    )
+    return new, {**c_metrics, **a_metrics}
+
+
+@functools.partial(jax.jit, static_argnames=("config", "task", "steps"), donate_argnames=("nets",))
+def run_updates(
+    nets: Networks,
+    buffer: replay.ReplayBuffer,
+    key: jax.Array,
+    params: Params,
+    *,
+    config: CactoConfig,
+    task: Task,
+    steps: int,
+) -> tuple[Networks, dict]:
+    """``steps`` gradient steps as one ``lax.scan``; returns the new networks and the metrics' means."""
+
+    def body(carry, step_key):
+        batch = replay.sample(buffer, step_key, config.batch_size)
+        carry, metrics = gradient_step(carry, batch, config=config, task=task, params=params)
+        return carry, metrics
+
+    nets, metrics = jax.lax.scan(body, nets, jax.random.split(key, steps))
+    return nets, jax.tree_util.tree_map(jnp.mean, metrics)
+
+
+__all__ = ["Networks", "optimizers", "init_networks", "gradient_step", "run_updates"]
