@@ -1,19 +1,46 @@
-"""The evaluation protocol of the CACTO papers: the Hard Region grid of start states.
+"""The evaluation protocol of the CACTO papers: the Hard Region grid, warm-start costs and the per-point scores.
 
 Both papers score a warm-start provider on the same start states: the points x in {0, 1, ..., 15},
 y in {-5, -4, ..., 5} of the Hard Region (176 points), at rest, t = 0; for the manipulator the grid is in
 end-effector space and mapped to joints by inverse kinematics, for the car the heading is drawn from a fixed
 seed. Infeasible points are skipped and counted, never scored with a placeholder value.
+
+For each feasible point i a provider (a policy rolled out in closed loop, or a fixed control sequence) gives
+a warm start; iLQR solves the TO problem from it and J_i is the cost it reaches. The scores (``score``):
+  mean cost    mean_i J_i over the feasible grid (the papers' metric);
+  R            best-basin rate: the share of points with J_i <= J_best,i + max(1% |J_best,i|, 0.5), where
+               J_best,i is the best cost known at point i (``ReferenceOptimum``, from
+               ``python -m benchmarks.reference_optimum``);
+  G            gap closed: (mean J_naive - mean J) / (mean J_naive - mean J_best), 0 for the naive (zero)
+               warm start, 1 for the best known costs at every point.
+The mean cost saturates early on the point masses (the constant and side pushes of ``reference_warm_starts``
+already reach G ~ 0.85-0.99), so R is the score that tells a good provider from a lucky one.
+
+Usage in a training loop::
+
+    reference = load_reference(task.id)                      # once
+    grid = hard_region_grid(task)                            # once
+    result = warmstart_costs(task, Partial(actor_apply, actor_params), grid.x0s)
+    scores = score(result, reference)                        # Scores(mean_cost, best_basin_rate, ...)
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
+import json
+import time
+from collections.abc import Callable
+from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.tree_util import Partial
 
+from cacto_algo.config import ILQRConfig
+from cacto_algo.trajopt import solve_batch
+from cacto_envs import functional
 from cacto_envs.task import Params, Task
 
 HARD_REGION_X = tuple(float(v) for v in range(0, 16))
@@ -63,3 +90,421 @@ def hard_region_grid(task: Task, params: Params | None = None, seed: int = 0, at
     reached = np.linalg.norm(np.asarray(placed) - points, axis=1) <= atol
     feasible = np.asarray(jax.vmap(lambda x: task.is_feasible(x, params))(states)) & reached
     return EvalGrid(x0s=np.asarray(states)[feasible], points=points[feasible], skipped_points=points[~feasible])
+
+
+# ---- warm starts from a policy, and the TO costs they lead to ----------------------------------------------
+
+Policy = Callable[[jax.Array], jax.Array]  # a batch of observations [B, obs_dim] -> actions [B, m] in [-1, 1]
+
+
+def default_config(task: Task) -> ILQRConfig:
+    """The iLQR settings of every evaluation row: the calibrated NAIVE budget (the p99 of the iterations to
+    converge from zero controls), whatever the provider. A learned warm start usually needs far fewer
+    iterations, but giving every provider the same generous cap compares the basins they reach, not how fast
+    they get there."""
+    return ILQRConfig.for_task(task.id, warm_start="naive")
+
+
+@functools.partial(jax.jit, static_argnames=("task",))
+def _policy_rollout(task: Task, policy: Partial, params: Params, x0s: jax.Array) -> jax.Array:
+    """Closed-loop rollout of ``policy`` from x0s [B, n]; the physical controls [B, T, m]."""
+    observe = jax.vmap(task.observation, in_axes=(0, None))
+    to_control = jax.vmap(lambda a: functional.action_to_control(task, params, a))
+    step = jax.vmap(task.dynamics, in_axes=(0, 0, None))
+
+    def body(xs, _):
+        actions = jnp.clip(jnp.asarray(policy(observe(xs, params)), xs.dtype), -1.0, 1.0)
+        us = to_control(actions).astype(xs.dtype)
+        # non-finite states are carried on (no clamping): iLQR marks those problems failed
+        return step(xs, us, params), us
+
+    _, us = jax.lax.scan(body, x0s, None, length=task.horizon)
+    return jnp.swapaxes(us, 0, 1)
+
+
+def _as_partial(policy) -> Partial:
+    return policy if isinstance(policy, Partial) else Partial(policy)
+
+
+def _floating(x0s) -> jax.Array:
+    x0s = jnp.asarray(x0s)
+    return x0s if jnp.issubdtype(x0s.dtype, jnp.floating) else x0s.astype(jnp.float32)
+
+
+def policy_warm_starts(task: Task, policy: Policy, x0s, params: Params | None = None) -> jax.Array:
+    """The warm starts a policy gives: its closed-loop rollout from each start state.
+
+    obs_k = task.observation(x_k), a_k = clip(policy(obs_k), -1, 1) (the Gymnasium action space),
+    u_k = functional.action_to_control(a_k), x_{k+1} = task.dynamics(x_k, u_k), k = 0..T-1.
+
+    Args:
+      task: any cacto task (static under jit).
+      policy: maps a batch of observations [B, obs_dim] to actions [B, m]. Pass a ``jax.tree_util.Partial``
+        (e.g. ``Partial(actor_apply, actor_params)``): its function is static and its arguments are traced
+        leaves, so calling again with new parameters of the same shapes reuses the compiled rollout. Any other
+        callable is wrapped in ``Partial(policy)`` (compiled once per distinct callable).
+      x0s: start states [B, n]; their dtype is the working precision.
+      params: task params (default ``task.default_params()``).
+
+    Returns:
+      The physical controls [B, T, m]. A rollout that diverges is carried on (non-finite controls and
+      states): iLQR then marks that problem failed.
+    """
+    params = task.default_params() if params is None else params
+    return _policy_rollout(task, _as_partial(policy), params, _floating(x0s))
+
+
+@functools.partial(jax.jit, static_argnames=("task",))
+def _objectives(task: Task, params: Params, x0s: jax.Array, us: jax.Array) -> jax.Array:
+    return jax.vmap(lambda x0, u: functional.objective(task, params, x0, u))(x0s, us)
+
+
+@dataclasses.dataclass(frozen=True)
+class WarmStartResult:
+    """TO solved from one warm start per start state (host numpy arrays, K problems).
+
+    Attributes:
+      cost: [K], the TO cost J_i iLQR reached from that warm start (as returned: a failed solve keeps it,
+        finite or not; ``score`` says how it enters the means).
+      success: [K], iLQR's success flag (finite and stopped on its own criterion within the budget).
+      warm_start_cost: [K], the cost of the warm start itself, J(x0, us_init): the provider alone, without TO.
+      xs: [K, T+1, n], the states of the TO solutions.
+      us: [K, T, m], their controls.
+      iterations: [K], the iLQR iterations each problem ran.
+      seconds: wall time of the whole call (warm-start rollout, solve, compilation included).
+    """
+
+    cost: np.ndarray
+    success: np.ndarray
+    warm_start_cost: np.ndarray
+    xs: np.ndarray
+    us: np.ndarray
+    iterations: np.ndarray
+    seconds: float
+
+
+def solve_from_warm_starts(
+    task: Task,
+    x0s,
+    us_init=None,
+    params: Params | None = None,
+    config: ILQRConfig | None = None,
+) -> WarmStartResult:
+    """iLQR from given warm starts (``solve_batch``), with the warm starts' own costs.
+
+    Args:
+      task: any cacto task.
+      x0s: start states [K, n] (their dtype is the working precision; float32 in the protocol).
+      us_init: warm starts [K, T, m] in physical units; None is the naive warm start (zero controls).
+      params: task params (default ``task.default_params()``).
+      config: iLQR settings; default :func:`default_config` (the naive p99 budget, the same for every row).
+    """
+    start = time.perf_counter()
+    params = task.default_params() if params is None else params
+    config = default_config(task) if config is None else config
+    x0s = _floating(x0s)
+    shape_u = (x0s.shape[0], task.horizon, task.control_dim)
+    us_init = jnp.zeros(shape_u, x0s.dtype) if us_init is None else jnp.asarray(us_init, x0s.dtype)
+    warm_cost = np.asarray(_objectives(task, params, x0s, us_init))
+    sol = solve_batch(task, x0s, us_init, params=params, config=config)
+    return WarmStartResult(
+        cost=np.asarray(sol.cost),
+        success=np.asarray(sol.success),
+        warm_start_cost=warm_cost,
+        xs=np.asarray(sol.xs),
+        us=np.asarray(sol.us),
+        iterations=np.asarray(sol.iterations),
+        seconds=time.perf_counter() - start,
+    )
+
+
+def warmstart_costs(
+    task: Task,
+    policy: Policy,
+    x0s,
+    params: Params | None = None,
+    config: ILQRConfig | None = None,
+) -> WarmStartResult:
+    """The protocol's measurement of a policy: rollout -> warm start -> iLQR -> the TO cost per start state.
+
+    Args:
+      task: any cacto task.
+      policy: see :func:`policy_warm_starts` (pass a ``Partial`` to avoid recompiling the rollout).
+      x0s: start states [K, n], e.g. ``hard_region_grid(task).x0s``.
+      params: task params (default ``task.default_params()``).
+      config: iLQR settings; default :func:`default_config`.
+    """
+    start = time.perf_counter()
+    us_init = policy_warm_starts(task, policy, x0s, params)
+    result = solve_from_warm_starts(task, x0s, us_init, params, config)
+    return dataclasses.replace(result, seconds=time.perf_counter() - start)
+
+
+# ---- the reference rows: warm starts that need no learning --------------------------------------------------
+
+#: The rows every provider is compared with (``reference_warm_starts``), in this order.
+REFERENCE_ROWS = ("naive", "constant push", "side push")
+
+
+def reference_actions(task: Task, points) -> dict[str, np.ndarray]:
+    """The reference rows as Gymnasium actions held for the whole episode, [K, T, m] each.
+
+      naive          a = 0 (physical zero controls for the symmetric bounds of the navigation tasks);
+      constant push  a = (0, +1);
+      side push      a = (0, sign p_y), with p_y >= 0 counted as +1 (the points on the axis y = 0 push up):
+                     go around the obstacles on the side one starts on.
+    On the point masses the second action component is the y acceleration / velocity, so the pushes send the
+    point up (or to its own side); on the car it is the jerk, so they mean "speed up along the initial heading"
+    (forwards, or backwards below the axis). They are defined in action space so that they apply to every
+    navigation task with 2-D controls alike.
+
+    Raises:
+      ValueError: the task is not a navigation task, or its controls are not 2-D.
+    """
+    if not getattr(task, "navigation", False):
+        raise ValueError(f"{task.id} is not a navigation task: the push reference rows do not apply")
+    if task.control_dim != 2:
+        raise ValueError(f"{task.id} has {task.control_dim}-D controls: the push reference rows need 2-D controls")
+    points = np.asarray(points)
+    k, t = points.shape[0], task.horizon
+    side = np.where(points[:, 1] >= 0.0, 1.0, -1.0)
+    hold = lambda a: np.broadcast_to(np.asarray(a, np.float32)[:, None, :], (k, t, 2)).copy()  # noqa: E731
+    return {
+        "naive": np.zeros((k, t, 2), np.float32),
+        "constant push": hold(np.tile([0.0, 1.0], (k, 1))),
+        "side push": hold(np.stack([np.zeros(k), side], axis=1)),
+    }
+
+
+def reference_warm_starts(task: Task, grid: EvalGrid, params: Params | None = None) -> dict[str, jax.Array]:
+    """The reference rows' warm starts on a grid, as physical controls [K, T, m] (see :func:`reference_actions`).
+
+    "naive" is exactly zero controls (the ``us_init=None`` of ``solve_batch``).
+    """
+    params = task.default_params() if params is None else params
+    dtype = np.asarray(grid.x0s).dtype if np.issubdtype(np.asarray(grid.x0s).dtype, np.floating) else np.float32
+    to_control = jax.jit(jax.vmap(jax.vmap(lambda a: functional.action_to_control(task, params, a))))
+    rows = {}
+    for name, actions in reference_actions(task, grid.points).items():
+        rows[name] = to_control(jnp.asarray(actions, dtype)).astype(dtype)
+    rows["naive"] = jnp.zeros_like(rows["naive"])
+    return rows
+
+
+# ---- the scores -------------------------------------------------------------------------------------------
+
+BASIN_RTOL = 0.01  # R's tolerance: within max(1% of |J_best|, 0.5) of the best known cost
+BASIN_ATOL = 0.5
+
+
+def best_basin_rate(costs, best, rtol: float = BASIN_RTOL, atol: float = BASIN_ATOL) -> float:
+    """R: the share of points with cost_i <= best_i + max(rtol |best_i|, atol) (non-finite costs never count).
+
+    A cost below best_i (a provider that beats the reference) counts as in the basin.
+    """
+    costs, best = np.asarray(costs, float), np.asarray(best, float)
+    if costs.shape != best.shape or costs.ndim != 1:
+        raise ValueError(f"costs and best must be 1-D of one shape, got {costs.shape} and {best.shape}")
+    tol = np.maximum(rtol * np.abs(best), atol)
+    with np.errstate(invalid="ignore"):
+        return float(np.mean(np.isfinite(costs) & (costs - best <= tol)))
+
+
+def gap_closed(costs, naive, best) -> float:
+    """G = (mean naive - mean costs) / (mean naive - mean best): 0 at the naive costs, 1 at the best ones.
+
+    NaN when the naive and best means coincide (nothing to close).
+    """
+    costs, naive, best = (np.asarray(a, float) for a in (costs, naive, best))
+    if not costs.shape == naive.shape == best.shape:
+        raise ValueError(f"costs, naive and best must have one shape, got {costs.shape}, {naive.shape}, {best.shape}")
+    gap = naive.mean() - best.mean()
+    return float((naive.mean() - costs.mean()) / gap) if gap != 0 else float("nan")
+
+
+@dataclasses.dataclass(frozen=True)
+class Scores:
+    """The scores of one warm-start provider on the feasible grid (see the module docstring).
+
+    Attributes:
+      mean_cost: mean TO cost over all feasible grid points (failed solves included, see :func:`score`).
+      best_basin_rate: R, in [0, 1].
+      gap_closed: G (0 naive, 1 best known; can be < 0 or, against a stale reference, > 1).
+      success_rate: the share of points where iLQR succeeded.
+      n: the number of points scored.
+    """
+
+    mean_cost: float
+    best_basin_rate: float
+    gap_closed: float
+    success_rate: float
+    n: int
+
+
+@dataclasses.dataclass(frozen=True)
+class ReferenceOptimum:
+    """The best known TO cost at each feasible grid point of a task, and the reference rows' costs there.
+
+    Written by ``python -m benchmarks.reference_optimum`` (many diverse warm starts per point, the best TO
+    cost kept); read with :func:`load_reference`. For the task's default params and float32.
+
+    Attributes:
+      task_id: the task.
+      points: the feasible grid points [K, 2] (``hard_region_grid(task).points``).
+      x0s: their start states [K, n].
+      best: [K], the best known TO cost J_best,i.
+      naive: [K], the TO cost from the naive (zero) warm start, with :func:`default_config`.
+      rows: the TO costs [K] of each reference row (``REFERENCE_ROWS``), with :func:`default_config`.
+      best_family: [K], which warm-start family found ``best`` (for the record).
+    """
+
+    task_id: str
+    points: np.ndarray
+    x0s: np.ndarray
+    best: np.ndarray
+    naive: np.ndarray
+    rows: dict[str, np.ndarray]
+    best_family: tuple[str, ...] = ()
+
+    def __post_init__(self):
+        k = self.points.shape[0]
+        for name, arr in [("x0s", self.x0s), ("best", self.best), ("naive", self.naive), *self.rows.items()]:
+            if arr.shape[0] != k:
+                raise ValueError(f"reference {self.task_id}: {name} has {arr.shape[0]} entries, points {k}")
+
+
+def score(result_or_costs: WarmStartResult | np.ndarray, reference: ReferenceOptimum | None) -> Scores:
+    """The scores of a provider's TO costs on the feasible grid.
+
+    How failed solves enter: every feasible point is scored. A failed solve keeps its returned cost when it is
+    finite (a real trajectory's cost; it did not converge within the budget). When the returned cost is not
+    finite, the warm-start rollout's cost is not finite either (iLQR only rejects a problem at the start, and
+    never accepts a non-finite step), so it enters the mean cost and G with the naive TO cost of that point
+    (what a user would fall back to), and never counts as in the best basin (R).
+
+    Args:
+      result_or_costs: a WarmStartResult, or the costs [K] (then success = finite).
+      reference: the point's best and naive costs; None gives R = G = NaN and the plain mean cost.
+    """
+    if isinstance(result_or_costs, WarmStartResult):
+        costs, success = np.asarray(result_or_costs.cost, float), np.asarray(result_or_costs.success, bool)
+    else:
+        costs = np.asarray(result_or_costs, float)
+        success = np.isfinite(costs)
+    finite = np.isfinite(costs)
+    if reference is None:
+        rate, gap, mean = float("nan"), float("nan"), float(np.mean(costs))
+    else:
+        if costs.shape != reference.best.shape:
+            raise ValueError(f"{costs.shape[0]} costs for a reference of {reference.best.shape[0]} points")
+        filled = np.where(finite, costs, reference.naive)
+        rate = best_basin_rate(costs, reference.best)
+        gap = gap_closed(filled, reference.naive, reference.best)
+        mean = float(np.mean(filled))
+    return Scores(
+        mean_cost=mean,
+        best_basin_rate=rate,
+        gap_closed=gap,
+        success_rate=float(np.mean(success)),
+        n=int(costs.shape[0]),
+    )
+
+
+# ---- the committed reference optimum ------------------------------------------------------------------------
+
+
+def reference_path() -> Path:
+    """benchmarks/results/reference_optimum.json of the checkout this package lives in."""
+    import cacto_algo
+
+    return Path(cacto_algo.__file__).resolve().parents[1] / "benchmarks" / "results" / "reference_optimum.json"
+
+
+def load_reference(task_id: str, path: Path | str | None = None) -> ReferenceOptimum | None:
+    """The reference optimum of a task, or None when the file or the task is absent.
+
+    Args:
+      task_id: a registered navigation task id.
+      path: the JSON file (default :func:`reference_path`).
+
+    Raises:
+      ValueError: the stored grid differs from the task's current ``hard_region_grid`` (points or start
+        states): the reference is stale and must be regenerated.
+    """
+    path = reference_path() if path is None else Path(path)
+    if not path.is_file():
+        return None
+    entry = json.loads(path.read_text()).get("tasks", {}).get(task_id)
+    if entry is None:
+        return None
+    ref = ReferenceOptimum(
+        task_id=task_id,
+        points=np.asarray(entry["points"], float),
+        x0s=np.asarray(entry["x0s"], np.float32),
+        best=np.asarray(entry["best"], float),
+        naive=np.asarray(entry["rows"]["naive"]["cost"], float),
+        rows={name: np.asarray(row["cost"], float) for name, row in entry["rows"].items()},
+        best_family=tuple(entry.get("best_family", ())),
+    )
+    import cacto_envs
+
+    grid = hard_region_grid(cacto_envs.make_task(task_id))
+    same_points = grid.points.shape == ref.points.shape and np.array_equal(grid.points, ref.points)
+    if not same_points or not np.allclose(grid.x0s, ref.x0s, atol=1e-5):
+        raise ValueError(
+            f"the reference optimum of {task_id} in {path} is stale: its grid ({ref.points.shape[0]} points) is not "
+            f"the current hard_region_grid ({grid.points.shape[0]} points); regenerate it with "
+            f"`python -m benchmarks.reference_optimum --tasks {task_id}`"
+        )
+    return ref
+
+
+_ROW_SCORES: dict[str, dict[str, Scores]] = {}
+
+
+def reference_scores(task: Task, reference: ReferenceOptimum | None = None) -> dict[str, Scores]:
+    """The Scores of the reference rows (naive, constant push, side push).
+
+    With a reference (given, or the committed one of ``load_reference``) their stored costs are scored, no
+    solve; with none the rows are solved on the grid (:func:`default_config`) and scored with R = G = NaN.
+    The rows do not change during training: the default case is computed once per task id.
+    """
+    if reference is not None:
+        return {name: score(reference.rows[name], reference) for name in REFERENCE_ROWS}
+    if task.id not in _ROW_SCORES:
+        loaded = load_reference(task.id)
+        if loaded is not None:
+            rows = reference_scores(task, loaded)
+        else:
+            grid = hard_region_grid(task)
+            rows = {
+                name: score(solve_from_warm_starts(task, grid.x0s, us), None)
+                for name, us in reference_warm_starts(task, grid).items()
+            }
+        _ROW_SCORES[task.id] = rows
+    return dict(_ROW_SCORES[task.id])
+
+
+def evaluate_provider(
+    task: Task,
+    provider: Policy | np.ndarray | jax.Array | None,
+    reference: ReferenceOptimum | None = None,
+    config: ILQRConfig | None = None,
+) -> dict[str, Scores]:
+    """The rows a training loop logs: the reference rows (cached per task) and the provider's ("policy").
+
+    Args:
+      task: a navigation task with 2-D controls (default params).
+      provider: a policy (see :func:`policy_warm_starts`), warm starts [K, T, m] on the grid, or None (naive).
+      reference: default ``load_reference(task.id)``.
+      config: iLQR settings of the provider's solve (default :func:`default_config`, as the rows).
+    """
+    reference = load_reference(task.id) if reference is None else reference
+    grid = hard_region_grid(task)
+    if provider is None or isinstance(provider, (np.ndarray, jax.Array)):
+        result = solve_from_warm_starts(task, grid.x0s, provider, config=config)
+    else:
+        result = warmstart_costs(task, provider, grid.x0s, config=config)
+    rows = reference_scores(task, reference)
+    rows["policy"] = score(result, reference)
+    return rows
