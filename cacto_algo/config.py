@@ -120,6 +120,8 @@ class NetworkConfig:
       critic_activation: "siren" (sine, CACTO-SL's choice), "relu" (the original CACTO) or "elu".
       siren_omega0: SIREN's frequency omega_0: hidden layers compute sin(omega_0 (W h + b)).
       siren_c: SIREN's init constant: kernels ~ U(+-sqrt(c / fan_in) / omega_0).
+      fast_sine: SIREN uses ``networks.sine`` (fused polynomial, 18x XLA's CPU sin, |error| < 2e-7);
+        False uses ``jnp.sin`` (for comparison, or a backend whose sin is fast).
       actor_widths: hidden widths of the actor (reference: 256, 256).
       actor_leaky_slope: the actor's leaky-ReLU slope (reference: 0.3). The output is tanh(.), the Gymnasium
         action in [-1, 1]^m, mapped linearly to the physical bounds (tanh * u_max for symmetric bounds).
@@ -129,6 +131,7 @@ class NetworkConfig:
     critic_activation: str = "siren"
     siren_omega0: float = 1.0
     siren_c: float = 6.0
+    fast_sine: bool = True
     actor_widths: tuple[int, ...] = (256, 256)
     actor_leaky_slope: float = 0.3
 

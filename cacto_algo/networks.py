@@ -154,7 +154,8 @@ def critic_init(key: jax.Array, config: NetworkConfig, obs_dim: int) -> Layers:
 def _critic_activation(config: NetworkConfig):
     if config.critic_activation == "siren":
         omega0 = config.siren_omega0
-        return lambda z: sine(omega0 * z)
+        sin = sine if config.fast_sine else jnp.sin
+        return lambda z: sin(omega0 * z)
     return {"relu": jax.nn.relu, "elu": jax.nn.elu}[config.critic_activation]
 
 

@@ -1,0 +1,174 @@
+"""Time to result: best-basin rate R, gap closed G and mean TO cost against wall time, for cacto and cacto-sl.
+
+    python -m benchmarks.time_to_result [--tasks CactoPointMass-v0 CactoSingleIntegrator-v0] \
+        [--algos cacto-sl cacto] [--seeds 3] [--minutes 10]
+
+Each cell (task, algo, seed) is one ``cacto_algo.train`` run with the per-task defaults and a wall-time budget
+(``max_minutes``, TO and evaluation included), evaluated after every iteration on the Hard Region grid
+(policy-warm-started iLQR, scored against the committed reference optimum). Cells run one after another in this
+process (the machine has 2 cores: parallel cells would only share them); a finished cell's curve is stored in
+``out/time_to_result/cells/`` and never run again, so an interrupted benchmark resumes where it stopped.
+Writes benchmarks/results/time_to_result_<backend>.json (every curve, the reference rows, the time each cell
+first reached R >= 0.95 and G >= 0.99) and a PNG of median and quartiles over seeds.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+
+import jax
+import numpy as np
+
+from benchmarks.provenance import provenance
+from cacto_algo.config import CactoConfig
+from cacto_algo.train import train
+
+RESULTS = Path(__file__).parent / "results"
+CELLS = Path("out/time_to_result/cells")
+TARGET_R, TARGET_G = 0.95, 0.99
+
+
+def _curve(metrics: list) -> list[dict]:
+    rows = []
+    for m in metrics:
+        if "eval" not in m:
+            continue
+        p = m["eval"]["policy"]
+        rows.append(
+            {
+                "iteration": m["iteration"],
+                "updates": m["updates"],
+                "to_problems": m["to_problems"],
+                "wall_seconds": m["wall_seconds"],
+                "mean_cost": p["mean_cost"],
+                "best_basin_rate": p["best_basin_rate"],
+                "gap_closed": p["gap_closed"],
+                "policy_alone_cost": p.get("policy_alone_cost"),
+                "to_success_rate": m["to_success_rate"],
+            }
+        )
+    return rows
+
+
+def run_cell(task_id: str, algo: str, seed: int, minutes: float, overrides: dict) -> dict:
+    """One training run (or its stored result)."""
+    name = f"{task_id}-{algo}-s{seed}-{minutes:g}min"
+    path = CELLS / f"{name}.json"
+    if path.is_file():
+        return json.loads(path.read_text())
+    config = CactoConfig.for_task(task_id, algo, max_minutes=minutes, **overrides)
+    run_dir = Path("out/time_to_result/runs") / name
+    start = time.perf_counter()
+    result = train(task_id, config, seed=seed, run_dir=run_dir, resume=True, progress=False)
+    curve = _curve(result.metrics)
+    reached = [
+        r["wall_seconds"]
+        for r in curve
+        if (r["best_basin_rate"] or 0) >= TARGET_R and (r["gap_closed"] or 0) >= TARGET_G
+    ]
+    cell = {
+        "task": task_id,
+        "algo": algo,
+        "seed": seed,
+        "minutes": minutes,
+        "config": config.to_dict(),
+        "curve": curve,
+        "final": curve[-1] if curve else None,
+        "seconds_to_target": reached[0] if reached else None,
+        "reference_rows": {k: v for k, v in result.final_eval.items() if k != "policy"},
+        "wall_seconds": time.perf_counter() - start,
+    }
+    CELLS.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(cell, indent=1, allow_nan=True))
+    os.replace(tmp, path)
+    return cell
+
+
+def _plot(cells: list[dict], path: Path) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    tasks = sorted({c["task"] for c in cells})
+    fig = Figure(figsize=(15, 4.2 * len(tasks)), dpi=90)
+    FigureCanvasAgg(fig)
+    metrics = [("best_basin_rate", "best-basin rate R"), ("gap_closed", "gap closed G"), ("mean_cost", "mean TO cost")]
+    for row, task in enumerate(tasks):
+        group = [c for c in cells if c["task"] == task]
+        for col, (key, label) in enumerate(metrics):
+            ax = fig.add_subplot(len(tasks), 3, 3 * row + col + 1)
+            for algo in sorted({c["algo"] for c in group}):
+                curves = [c["curve"] for c in group if c["algo"] == algo and c["curve"]]
+                grid = np.linspace(0, max(r["wall_seconds"] for cv in curves for r in cv), 60)
+                vals = np.array(
+                    [
+                        np.interp(
+                            grid,
+                            [r["wall_seconds"] for r in cv],
+                            [np.nan if r[key] is None else r[key] for r in cv],
+                            left=np.nan,
+                        )
+                        for cv in curves
+                    ]
+                )
+                q1, med, q3 = np.nanpercentile(vals, [25, 50, 75], axis=0)
+                (line,) = ax.plot(grid / 60, med, label=f"{algo} (median of {len(curves)})")
+                ax.fill_between(grid / 60, q1, q3, color=line.get_color(), alpha=0.2)
+            refs = group[0]["reference_rows"]
+            for name, style in [("naive", ":"), ("constant push", "--"), ("side push", "-.")]:
+                if name in refs and refs[name].get(key) is not None:
+                    ax.axhline(refs[name][key], color="gray", linestyle=style, label=name)
+            ax.set_xlabel("wall time [min] (TO and evaluation included)")
+            ax.set_ylabel(label)
+            ax.set_title(task)
+            ax.grid(alpha=0.3)
+            if col == 0:
+                ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path)
+
+
+def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "") -> dict:
+    cells = []
+    for task_id in tasks:
+        for algo in algos:
+            for seed in range(seeds):
+                cell = run_cell(task_id, algo, seed, minutes, overrides)
+                f = cell["final"] or {}
+                print(
+                    f"{task_id} {algo} seed {seed}: R {f.get('best_basin_rate')}, G {f.get('gap_closed')}, "
+                    f"cost {f.get('mean_cost')}, to target {cell['seconds_to_target']} s",
+                    flush=True,
+                )
+                cells.append(cell)
+    result = {
+        "benchmark": "time_to_result",
+        "targets": {"R": TARGET_R, "G": TARGET_G},
+        "minutes": minutes,
+        "overrides": overrides,
+        "cells": cells,
+        "provenance": {**provenance(), "load_average_end": os.getloadavg()},
+    }
+    path = Path(out) if out else RESULTS / f"time_to_result_{jax.default_backend()}.json"
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(result, indent=1))
+    os.replace(tmp, path)
+    _plot(cells, path.with_suffix(".png"))
+    print(f"wrote {path} and {path.with_suffix('.png')}")
+    return result
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--tasks", nargs="+", default=["CactoPointMass-v0", "CactoSingleIntegrator-v0"])
+    p.add_argument("--algos", nargs="+", default=["cacto-sl", "cacto"])
+    p.add_argument("--seeds", type=int, default=3)
+    p.add_argument("--minutes", type=float, default=10.0)
+    p.add_argument("--override", default="{}", help="JSON of CactoConfig overrides for every cell")
+    p.add_argument("--out", default="")
+    a = p.parse_args()
+    main(a.tasks, a.algos, a.seeds, a.minutes, json.loads(a.override), a.out)
