@@ -23,6 +23,7 @@ import json
 import os
 import shutil
 import warnings
+import zipfile
 from pathlib import Path
 
 import jax
@@ -163,7 +164,7 @@ def load(path: str | os.PathLike, template) -> tuple[object, Progress, dict]:
     try:
         with np.load(npz) as data:
             leaves = [data[f"leaf_{i:05d}"] for i in range(len(t_leaves))]
-    except (OSError, ValueError, KeyError) as e:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         raise CheckpointError(f"checkpoint {path}: unreadable state.npz ({e})") from e
     for i, (leaf, ref) in enumerate(zip(leaves, t_leaves)):
         ref = np.asarray(ref)

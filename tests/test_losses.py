@@ -1,0 +1,353 @@
+"""The CACTO losses (cacto_algo/losses.py) on a tiny network and a 3-sample batch, against a forward and backward
+pass written out in numpy, and their gradients against central finite differences in float64."""
+
+import dataclasses
+import functools
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import optax
+import pytest
+from jax.flatten_util import ravel_pytree
+
+import cacto_envs
+from cacto_algo import losses, networks, update
+from cacto_algo.buffer import Batch
+from cacto_algo.config import CactoConfig, NetworkConfig
+
+DT = 0.1
+U_MAX = 2.0
+
+
+@dataclasses.dataclass(frozen=True)
+class Cart1D(cacto_envs.Task):
+    """x = (p, v, t): p' = p + dt v, v' = v + dt u, t' = t + dt; l = p^2 + 0.1 v^2 + 0.5 u^2, l_T = 10 p^2;
+    u in [-2, 2]. The observation is (p, v, p^2, t), so dV/dx goes through a non-trivial observation map."""
+
+    id: str = "TestCart1D-v0"
+    state_dim: int = 3
+    control_dim: int = 1
+    horizon: int = 8
+    dt: float = DT
+
+    def default_params(self):
+        return {"u_max": jnp.asarray(U_MAX)}
+
+    def dynamics(self, x, u, params):
+        p, v, t = x
+        return jnp.stack([p + self.dt * v, v + self.dt * u[0], t + self.dt])
+
+    def running_cost(self, x, u, params):
+        return x[0] ** 2 + 0.1 * x[1] ** 2 + 0.5 * jnp.sum(u**2)
+
+    def terminal_cost(self, x, params):
+        return 10.0 * x[0] ** 2
+
+    def sample_initial_state(self, key, params):
+        return jnp.concatenate([jax.random.uniform(key, (2,), minval=-1.0, maxval=1.0), jnp.zeros(1)])
+
+    def control_bounds(self, params):
+        high = jnp.reshape(params["u_max"], (1,))
+        return -high, high
+
+    def observation(self, x, params):
+        return jnp.stack([x[0], x[1], x[0] ** 2, x[2]])
+
+
+TASK = Cart1D()
+PARAMS = TASK.default_params()
+K_S = 7.0  # the Sobolev weight: neither 1 nor 1e3, so a weight on the wrong term shows
+
+NORMALIZER = networks.InputNormalizer(
+    center=jnp.asarray([0.1, -0.2, 0.5, 0.4]), half_range=jnp.asarray([1.5, 2.0, 0.8, 0.4])
+)
+
+BATCH = Batch(
+    x=jnp.asarray([[0.5, -0.3, 0.2], [-1.2, 0.8, 0.6], [0.9, 0.4, 0.8]]),
+    cost_to_go=jnp.asarray([1.5, 2.0, -0.5]),
+    x_boot=jnp.asarray([[0.3, 0.1, 0.4], [-0.7, 0.2, 0.8], [0.6, -0.5, 0.8]]),
+    done=jnp.asarray([False, True, False]),
+    # large time components: including them (not dropping t) changes the gradient term a lot
+    value_grad=jnp.asarray([[0.7, -3.0, 50.0], [-20.0, 0.1, -10.0], [2.0, 2.5, 100.0]]),
+    terminal=jnp.asarray([False, False, True]),
+)
+
+
+def _net(activation="siren"):
+    return NetworkConfig(critic_widths=(3,), actor_widths=(4,), critic_activation=activation, siren_omega0=1.3)
+
+
+def _layers(net, seed=0):
+    k1, k2, k3 = jax.random.split(jax.random.PRNGKey(seed), 3)
+    critic = networks.critic_init(k1, net, 4)
+    target = networks.critic_init(k2, net, 4)  # another critic: the TD target must use this one
+    actor = networks.actor_init(k3, net, 4, 1)
+    # bigger actor output weights, non-zero biases: an unsaturated but clearly non-linear tanh, no dropped bias
+    actor = [{"w": actor[0]["w"], "b": actor[0]["b"] + 0.1}, {"w": actor[1]["w"] * 8, "b": actor[1]["b"] + 0.2}]
+    critic = [{"w": la["w"], "b": la["b"] + 0.3} for la in critic]
+    return critic, target, actor
+
+
+# ---- numpy forward and backward passes ---------------------------------------------------------------------
+
+
+def _np(a):
+    return np.asarray(a, np.float64)
+
+
+def _np_obs(x):
+    return np.array([x[0], x[1], x[0] ** 2, x[2]])
+
+
+def _np_obs_jacobian(x):
+    return np.array([[1, 0, 0], [0, 1, 0], [2 * x[0], 0, 0], [0, 0, 1]], float)  # d obs / d x
+
+
+def _np_activation(net):
+    w = net.siren_omega0
+    return {
+        "siren": (lambda z: np.sin(w * z), lambda z: w * np.cos(w * z)),
+        "relu": (lambda z: np.maximum(z, 0), lambda z: (z > 0).astype(float)),
+        "elu": (lambda z: np.where(z > 0, z, np.expm1(np.minimum(z, 0))), lambda z: np.where(z > 0, 1.0, np.exp(z))),
+    }[net.critic_activation]
+
+
+def _np_value_and_grad(net, critic, x):
+    """V(x) and dV/dx for the one-hidden-layer critic, by hand."""
+    act, dact = _np_activation(net)
+    (w1, b1), (w2, b2) = [(_np(la["w"]), _np(la["b"])) for la in critic]
+    half = _np(NORMALIZER.half_range)
+    n = (_np_obs(x) - _np(NORMALIZER.center)) / half
+    z = n @ w1 + b1
+    v = float(act(z) @ w2[:, 0] + b2[0])
+    dv_dn = w1 @ (dact(z) * w2[:, 0])
+    dv_dx = _np_obs_jacobian(x).T @ (dv_dn / half)
+    return v, dv_dx
+
+
+def _np_logsym(z):
+    return np.sign(z) * np.log1p(np.abs(z))
+
+
+def _np_critic_terms(net, critic, target):
+    b = jax.tree_util.tree_map(_np, BATCH)
+    value_err, grad_err = [], []
+    for i in range(3):
+        v, dv_dx = _np_value_and_grad(net, critic, b.x[i])
+        v_boot, _ = _np_value_and_grad(net, target, b.x_boot[i])
+        y = b.cost_to_go[i] + (0.0 if b.done[i] else v_boot)
+        value_err.append((y - v) ** 2)
+        grad_err.append(np.sum((_np_logsym(b.value_grad[i, :2]) - _np_logsym(dv_dx[:2])) ** 2))  # t dropped
+    return float(np.mean(value_err)), float(np.mean(grad_err))
+
+
+def _np_actor_loss(net, actor, critic):
+    (w1, b1), (w2, b2) = [(_np(la["w"]), _np(la["b"])) for la in actor]
+    b = jax.tree_util.tree_map(_np, BATCH)
+    qs, actions = [], []
+    for i in range(3):
+        x = b.x[i]
+        n = (_np_obs(x) - _np(NORMALIZER.center)) / _np(NORMALIZER.half_range)
+        z = n @ w1 + b1
+        h = np.where(z >= 0, z, net.actor_leaky_slope * z)
+        a = np.tanh(h @ w2 + b2)[0]
+        actions.append(a)
+        u = U_MAX * a  # [-1, 1] -> [-u_max, u_max]
+        x_next = np.array([x[0] + DT * x[1], x[1] + DT * u, x[2] + DT])
+        v_next, _ = _np_value_and_grad(net, critic, x_next)
+        qs.append(x[0] ** 2 + 0.1 * x[1] ** 2 + 0.5 * u**2 + v_next)
+    return float(np.mean(qs[:2])), np.asarray(qs), np.asarray(actions)  # the terminal sample 2 is excluded
+
+
+# ---- the loss values ---------------------------------------------------------------------------------------
+
+
+def _critic_loss(net, sobolev, weight=K_S):
+    return functools.partial(
+        losses.critic_loss, net=net, task=TASK, params=PARAMS, sobolev=sobolev, gradient_weight=weight
+    )
+
+
+def _actor_loss(net):
+    return functools.partial(losses.actor_loss, net=net, task=TASK, params=PARAMS)
+
+
+def test_logsym():
+    z = np.asarray([-1e6, -3.0, -1e-3, 0.0, 1e-3, 3.0, 1e6], np.float32)
+    np.testing.assert_allclose(np.asarray(losses.logsym(jnp.asarray(z))), _np_logsym(z.astype(float)), rtol=1e-6)
+
+
+@pytest.mark.parametrize("activation", ["siren", "relu", "elu"])
+def test_critic_losses_match_numpy(activation):
+    net = _net(activation)
+    critic, target, _ = _layers(net)
+    value_err, grad_err = _np_critic_terms(net, critic, target)
+    assert grad_err > 1e-2 and value_err > 1e-2  # non-trivial terms
+
+    loss, m = _critic_loss(net, sobolev=True)(critic, target, NORMALIZER, BATCH)
+    np.testing.assert_allclose(float(m["value_error"]), value_err, rtol=1e-5)
+    np.testing.assert_allclose(float(m["gradient_error"]), grad_err, rtol=1e-5)
+    np.testing.assert_allclose(float(loss), value_err + K_S * grad_err, rtol=1e-5)  # k_s scales the gradient term
+    np.testing.assert_allclose(float(m["critic_loss"]), float(loss))
+
+    loss_v, m_v = _critic_loss(net, sobolev=False)(critic, target, NORMALIZER, BATCH)
+    np.testing.assert_allclose(float(loss_v), value_err, rtol=1e-5)
+    np.testing.assert_allclose(float(m_v["gradient_error"]), grad_err, rtol=1e-5)  # logged for both losses
+
+
+def test_td_target_uses_target_critic_and_done_mask():
+    net = _net()
+    critic, target, _ = _layers(net)
+    y = losses.td_target(net, target, NORMALIZER, TASK, PARAMS, BATCH)
+    b = jax.tree_util.tree_map(_np, BATCH)
+    expected = [
+        b.cost_to_go[i] + (0 if b.done[i] else _np_value_and_grad(net, target, b.x_boot[i])[0]) for i in (0, 1, 2)
+    ]
+    np.testing.assert_allclose(np.asarray(y), expected, rtol=1e-5)
+    with_critic = [
+        b.cost_to_go[i] + _np_value_and_grad(net, critic, b.x_boot[i])[0] * (1 - b.done[i]) for i in (0, 1, 2)
+    ]
+    assert not np.allclose(
+        np.asarray(y), with_critic, rtol=1e-3
+    )  # the two critics differ: the test can tell them apart
+
+
+def test_actor_loss_matches_numpy_and_skips_terminal_samples():
+    net = _net()
+    critic, _, actor = _layers(net)
+    expected, qs, actions = _np_actor_loss(net, actor, critic)
+    assert np.all(np.abs(actions) < 0.98) and np.abs(actions).max() > 0.2  # tanh neither saturated nor linear
+    assert abs(qs[2] - qs[:2].mean()) > 1e-2  # including the terminal sample would change the mean
+    loss, m = _actor_loss(net)(actor, critic, NORMALIZER, BATCH)
+    np.testing.assert_allclose(float(loss), expected, rtol=1e-5)
+    np.testing.assert_allclose(float(m["actor_loss"]), expected, rtol=1e-5)
+    q = jax.vmap(lambda x: losses.q_value(actor, critic, NORMALIZER, x, net=net, task=TASK, params=PARAMS))(BATCH.x)
+    np.testing.assert_allclose(np.asarray(q), qs, rtol=1e-5)
+
+
+def test_actor_loss_all_terminal_is_zero():
+    net = _net()
+    critic, _, actor = _layers(net)
+    batch = dataclasses.replace(BATCH, terminal=jnp.ones(3, bool))
+    loss, _ = _actor_loss(net)(actor, critic, NORMALIZER, batch)
+    assert float(loss) == 0.0
+
+
+# ---- gradients against central finite differences (float64) ------------------------------------------------
+
+
+def _f64(tree):
+    return jax.tree_util.tree_map(
+        lambda a: jnp.asarray(a, jnp.float64) if jnp.issubdtype(a.dtype, jnp.floating) else a, tree
+    )
+
+
+def _check_fd(fn, params, n_dirs=3, eps=1e-6, seed=0, rtol=1e-6):
+    """<grad fn(params), d> against (fn(params + eps d) - fn(params - eps d)) / (2 eps) for random unit d."""
+    flat, unravel = ravel_pytree(params)
+    scalar = jax.jit(lambda f: fn(unravel(f)))
+    grad = jax.jit(jax.grad(lambda f: fn(unravel(f))))(flat)
+    assert float(jnp.linalg.norm(grad)) > 1e-3  # a gradient that is not trivially zero
+    rng = np.random.default_rng(seed)
+    for _ in range(n_dirs):
+        d = jnp.asarray(rng.normal(size=flat.shape))
+        d = d / jnp.linalg.norm(d)
+        fd = (float(scalar(flat + eps * d)) - float(scalar(flat - eps * d))) / (2 * eps)
+        np.testing.assert_allclose(float(grad @ d), fd, rtol=rtol, atol=1e-8)
+
+
+@pytest.fixture
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+def test_actor_gradient_matches_finite_differences(x64):
+    net = _net()
+    critic, _, actor = _f64(_layers(net))
+    norm, batch = _f64(NORMALIZER), _f64(BATCH)
+    _check_fd(lambda a: _actor_loss(net)(a, critic, norm, batch)[0], actor)
+
+
+@pytest.mark.parametrize("activation", ["siren", "elu"])
+def test_sobolev_gradient_matches_finite_differences(x64, activation):
+    net = _net(activation)
+    critic, target, _ = _f64(_layers(net))
+    norm, batch = _f64(NORMALIZER), _f64(BATCH)
+    loss = _critic_loss(net, sobolev=True)
+    _check_fd(lambda c: loss(c, target, norm, batch)[0], critic)  # the whole Sobolev loss
+    _check_fd(lambda c: loss(c, target, norm, batch)[1]["gradient_error"], critic, seed=1)  # its gradient term
+
+
+def test_value_loss_gradient_has_no_gradient_term(x64):
+    net = _net()
+    critic, target, _ = _f64(_layers(net))
+    norm, batch = _f64(NORMALIZER), _f64(BATCH)
+    value_only = _critic_loss(net, sobolev=False)
+    g_value = jax.grad(lambda c: value_only(c, target, norm, batch)[0])(critic)
+    g_err = jax.grad(lambda c: _critic_loss(net, sobolev=True)(c, target, norm, batch)[1]["value_error"])(critic)
+    for a, b in zip(jax.tree_util.tree_leaves(g_value), jax.tree_util.tree_leaves(g_err)):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-12, atol=1e-14)
+    _check_fd(lambda c: value_only(c, target, norm, batch)[0], critic)
+
+
+def test_no_gradient_through_the_target(x64):
+    net = _net()
+    critic, target, _ = _f64(_layers(net))
+    norm, batch = _f64(NORMALIZER), _f64(BATCH)
+    g = jax.grad(lambda t: _critic_loss(net, sobolev=True)(critic, t, norm, batch)[0])(target)
+    assert all(float(jnp.max(jnp.abs(leaf))) == 0.0 for leaf in jax.tree_util.tree_leaves(g))
+
+
+def test_critic_input_gradient_matches_finite_differences(x64):
+    net = _net()
+    critic, target, _ = _f64(_layers(net))
+    norm, batch = _f64(NORMALIZER), _f64(BATCH)
+    value = jax.jit(lambda x: networks.state_value(net, critic, norm, TASK, PARAMS, x))
+    eps = 1e-6
+    fd_grads = []
+    for x in np.asarray(batch.x):
+        g = np.asarray(jax.grad(value)(jnp.asarray(x)))
+        fd = [
+            (float(value(jnp.asarray(x + eps * e))) - float(value(jnp.asarray(x - eps * e)))) / (2 * eps)
+            for e in np.eye(3)
+        ]
+        np.testing.assert_allclose(g, fd, rtol=1e-6, atol=1e-9)
+        np.testing.assert_allclose(g, _np_value_and_grad(net, critic, x)[1], rtol=1e-9)  # and the hand backprop
+        fd_grads.append(fd)
+    # the Sobolev term is built from exactly this dV/dx (its time component dropped)
+    diff = _np_logsym(np.asarray(batch.value_grad)[:, :2]) - _np_logsym(np.asarray(fd_grads)[:, :2])
+    _, m = _critic_loss(net, sobolev=True)(critic, target, norm, batch)
+    np.testing.assert_allclose(float(m["gradient_error"]), np.mean(np.sum(diff**2, axis=1)), rtol=1e-7)
+
+
+# ---- one gradient step: critic, then actor with the updated critic, then the target --------------------------
+
+
+def test_gradient_step_order():
+    net = _net()
+    critic, target, actor = _layers(net)
+    config = CactoConfig(network=net, gradient_weight=K_S, target_rate=0.25, batch_size=3)
+    tx_c = optax.adamw(config.critic_lr, weight_decay=config.critic_weight_decay)
+    tx_a = optax.adamw(config.actor_lr, weight_decay=config.actor_weight_decay)
+    nets = update.Networks(critic, target, actor, tx_c.init(critic), tx_a.init(actor), NORMALIZER)
+    new, metrics = update.gradient_step(nets, BATCH, config=config, task=TASK, params=PARAMS)
+
+    g_c = jax.grad(lambda c: _critic_loss(net, True)(c, target, NORMALIZER, BATCH)[0])(critic)
+    upd, _ = tx_c.update(g_c, tx_c.init(critic), critic)
+    critic1 = optax.apply_updates(critic, upd)
+    g_a = jax.grad(lambda a: _actor_loss(net)(a, critic1, NORMALIZER, BATCH)[0])(actor)
+    upd, _ = tx_a.update(g_a, tx_a.init(actor), actor)
+    actor1 = optax.apply_updates(actor, upd)
+    target1 = jax.tree_util.tree_map(lambda t, c: t + 0.25 * (c - t), target, critic1)
+    for got, want in [(new.critic, critic1), (new.actor, actor1), (new.target_critic, target1)]:
+        for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-7)
+    # the actor step with the OLD critic would be another step (so the check above can tell)
+    g_old = jax.grad(lambda a: _actor_loss(net)(a, critic, NORMALIZER, BATCH)[0])(actor)
+    assert not np.allclose(ravel_pytree(g_old)[0], ravel_pytree(g_a)[0], rtol=1e-3)
+    np.testing.assert_allclose(
+        float(metrics["actor_loss"]), float(_actor_loss(net)(actor, critic1, NORMALIZER, BATCH)[0]), rtol=1e-5
+    )
+    assert set(metrics) == {"critic_loss", "value_error", "gradient_error", "actor_loss"}
