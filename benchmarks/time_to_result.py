@@ -25,7 +25,7 @@ import numpy as np
 
 from benchmarks.provenance import provenance
 from cacto_algo.config import CactoConfig
-from cacto_algo.train import train
+from cacto_algo.training import train
 
 RESULTS = Path(__file__).parent / "results"
 CELLS = Path("out/time_to_result/cells")

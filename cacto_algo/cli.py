@@ -331,8 +331,7 @@ def _report_files(run_dir: Path, plot_paths: list) -> None:
 
 def _cmd_train(args: argparse.Namespace) -> int:
     import cacto_envs
-    from cacto_algo import checkpoint, plots
-    from cacto_algo import train as training
+    from cacto_algo import checkpoint, plots, training
 
     _positive_budgets(args)
     with _user_errors():
@@ -372,8 +371,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
 
 def _cmd_eval(args: argparse.Namespace) -> int:
     import cacto_envs
-    from cacto_algo import plots
-    from cacto_algo import train as training
+    from cacto_algo import plots, training
 
     with _user_errors():
         result = training.load_run(args.run_dir)

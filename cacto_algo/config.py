@@ -109,6 +109,7 @@ class ILQRConfig:
 CRITIC_ACTIVATIONS = ("siren", "relu", "elu")
 CRITIC_LOSSES = ("value", "sobolev")
 ALGORITHMS = ("cacto", "cacto-sl")
+TO_BUDGETS = ("calibrated", "naive")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -167,6 +168,10 @@ class CactoConfig:
       total_updates: the budget of gradient steps (each: critic step, actor step, target update).
       updates_schedule: K per iteration, the "increasing number of updates" of CACTO-SL; the last entry
         repeats; the last iteration is cut to the remaining budget.
+      to_budget: the iLQR iteration budget of the TO phase, from the calibrated table (``ILQRConfig.for_task``):
+        "calibrated" -- the naive budget (p99) in the first iteration, the actor budget (p50) after
+        (CACTO-BIC IV-A); "naive" -- the p99 budget throughout (fewer solves hit the cap and are dropped; the
+        dropped ones are the warm starts farthest from a minimum, often those of the hard starts).
       td_n: n of the TD(n) targets.
       batch_size: samples per gradient step.
       buffer_size: replay-buffer capacity in samples (a ring; each TO solution gives T + 1 samples).
@@ -189,6 +194,7 @@ class CactoConfig:
     to_problems: int = 300
     total_updates: int = 30_000
     updates_schedule: tuple[int, ...] = (1000, 4000, 7000, 10000, 13000, 15000)
+    to_budget: str = "calibrated"
     td_n: int = 50
     batch_size: int = 2048
     buffer_size: int = 2**17
@@ -205,6 +211,8 @@ class CactoConfig:
     def __post_init__(self):
         if self.critic_loss not in CRITIC_LOSSES:
             raise ValueError(f"critic_loss must be one of {CRITIC_LOSSES}, got {self.critic_loss!r}")
+        if self.to_budget not in TO_BUDGETS:
+            raise ValueError(f"to_budget must be one of {TO_BUDGETS}, got {self.to_budget!r}")
         positive = (
             "to_problems",
             "total_updates",

@@ -28,8 +28,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cacto_algo import checkpoint, networks
-from cacto_algo import train as training
+from cacto_algo import checkpoint, networks, training
 from cacto_algo.config import CactoConfig
 
 #: The files of a run directory that ``save`` copies (when present), besides the newest checkpoint.

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import cacto_envs
-from cacto_algo import checkpoint, train
+from cacto_algo import checkpoint, training
 from cacto_algo.checkpoint import CheckpointError, Progress
 from cacto_algo.config import CactoConfig, NetworkConfig
 
@@ -43,7 +43,7 @@ def _randomized(state, seed):
 @pytest.fixture(scope="module")
 def template(task_and_params):
     task, params = task_and_params
-    return train.init_state(task, params, CONFIG, seed=0)
+    return training.init_state(task, params, CONFIG, seed=0)
 
 
 def _assert_same(a, b):
@@ -156,15 +156,15 @@ def test_template_of_another_configuration(tmp_path, task_and_params, template):
         TASK_ID, buffer_size=256, network=NetworkConfig(critic_widths=(8, 8, 8), actor_widths=(8,))
     )
     with pytest.raises(CheckpointError, match="another structure"):
-        checkpoint.load(path, train.init_state(task, params, deeper, seed=0))
+        checkpoint.load(path, training.init_state(task, params, deeper, seed=0))
     wider = CactoConfig.for_task(
         TASK_ID, buffer_size=256, network=NetworkConfig(critic_widths=(8, 16), actor_widths=(8,))
     )
     with pytest.raises(CheckpointError, match=r"leaf \d+ is float32\[8\], this configuration needs float32\[16\]"):
-        checkpoint.load(path, train.init_state(task, params, wider, seed=0))
+        checkpoint.load(path, training.init_state(task, params, wider, seed=0))
     bigger_buffer = CactoConfig.for_task(TASK_ID, buffer_size=512, network=CONFIG.network)
     with pytest.raises(CheckpointError, match="leaf"):
-        checkpoint.load(path, train.init_state(task, params, bigger_buffer, seed=0))
+        checkpoint.load(path, training.init_state(task, params, bigger_buffer, seed=0))
 
 
 def test_leftover_temporary_directory_is_ignored(tmp_path, template):

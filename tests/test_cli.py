@@ -10,8 +10,7 @@ import numpy as np
 import pytest
 
 import cacto_envs
-from cacto_algo import checkpoint, cli, evaluate, plots
-from cacto_algo import train as training
+from cacto_algo import checkpoint, cli, evaluate, plots, training
 from cacto_algo.config import CactoConfig
 from cacto_envs import functional
 

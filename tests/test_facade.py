@@ -20,11 +20,9 @@ def model():
 
 def test_package_exports():
     assert cacto_algo.Cacto is Cacto
-    # cacto_algo.train is the training-loop module, callable as the train function
-    assert callable(cacto_algo.train) and cacto_algo.train.train.__name__ == "train"
-    from cacto_algo.train import load_run
+    from cacto_algo import training
 
-    assert cacto_algo.train.load_run is load_run and cacto_algo.load_run is load_run
+    assert cacto_algo.train is training.train and cacto_algo.load_run is training.load_run
 
 
 def test_bad_arguments():

@@ -1,4 +1,4 @@
-"""The CACTO training loop (cacto_algo/train.py) end to end on tiny configurations: what a run writes, resume
+"""The CACTO training loop (cacto_algo/training.py) end to end on tiny configurations: what a run writes, resume
 determinism, the errors a user meets, a third-party task, the presets; and one slow learning test.
 
 The tiny runs share one config object (the update scan and the iLQR programs compile once for the module).
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import cacto_envs
-from cacto_algo import checkpoint, evaluate, train
+from cacto_algo import checkpoint, evaluate, training
 from cacto_algo.config import CactoConfig, NetworkConfig
 from tests.conftest import THIRD_PARTY_ID
 
@@ -83,14 +83,14 @@ def run_dirs(tmp_path_factory):
 @pytest.fixture(scope="module")
 def run_a(run_dirs):
     """Two iterations straight."""
-    return train.train(TASK_ID, CONFIG, seed=0, run_dir=run_dirs / "a", progress=False)
+    return training.train(TASK_ID, CONFIG, seed=0, run_dir=run_dirs / "a", progress=False)
 
 
 @pytest.fixture(scope="module")
 def run_b(run_dirs, run_a):
     """One iteration (the budget cut), then resumed with the full budget."""
-    first = train.train(TASK_ID, CONFIG_FIRST, seed=0, run_dir=run_dirs / "b", progress=False)
-    resumed = train.train(TASK_ID, CONFIG, seed=0, run_dir=run_dirs / "b", resume=True, progress=False)
+    first = training.train(TASK_ID, CONFIG_FIRST, seed=0, run_dir=run_dirs / "b", progress=False)
+    resumed = training.train(TASK_ID, CONFIG, seed=0, run_dir=run_dirs / "b", resume=True, progress=False)
     return first, resumed
 
 
@@ -143,7 +143,7 @@ def test_tiny_run_end_to_end(run_a):
     assert manifest["extra"] == {"task": TASK_ID, "seed": 0}
 
     # the run directory gives the run back
-    loaded = train.load_run(run_dir)
+    loaded = training.load_run(run_dir)
     _assert_same_state(loaded.state, result.state)
     assert loaded.progress == result.progress and loaded.config == CONFIG
     assert _json_rows(loaded.metrics) == _json_rows(result.metrics)
@@ -174,11 +174,13 @@ def test_resume_with_another_config_or_seed_is_refused(run_a, tmp_path):
     shutil.copytree(run_a.run_dir, run_dir)
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
     with pytest.raises(ValueError, match="another configuration.*batch_size"):
-        train.train(TASK_ID, dataclasses.replace(CONFIG, batch_size=32), run_dir=run_dir, resume=True, progress=False)
+        training.train(
+            TASK_ID, dataclasses.replace(CONFIG, batch_size=32), run_dir=run_dir, resume=True, progress=False
+        )
     with pytest.raises(ValueError, match="seed"):
-        train.train(TASK_ID, CONFIG, seed=1, run_dir=run_dir, resume=True, progress=False)
+        training.train(TASK_ID, CONFIG, seed=1, run_dir=run_dir, resume=True, progress=False)
     with pytest.raises(FileExistsError, match="resume"):
-        train.train(TASK_ID, CONFIG, run_dir=run_dir, progress=False)
+        training.train(TASK_ID, CONFIG, run_dir=run_dir, progress=False)
     # a refused call leaves the run directory as it was
     assert {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()} == before
     assert len(checkpoint.list_checkpoints(run_dir / "checkpoints")) == 2
@@ -206,9 +208,9 @@ def test_invalid_arguments_raise_value_error():
     with pytest.raises(ValueError, match="max_minutes"):
         CactoConfig(max_minutes=-1.0)
     with pytest.raises(ValueError, match="seed"):
-        train.train(TASK_ID, CONFIG, seed=-1, progress=False)
+        training.train(TASK_ID, CONFIG, seed=-1, progress=False)
     with pytest.raises(ValueError, match="run_dir"):
-        train.train(TASK_ID, CONFIG, resume=True, progress=False)
+        training.train(TASK_ID, CONFIG, resume=True, progress=False)
 
 
 # ---- presets ------------------------------------------------------------------------------------------------
@@ -257,7 +259,7 @@ def test_presets_and_per_task_table():
 
 def test_third_party_task_trains_and_is_evaluated_on_sampled_states(monkeypatch):
     # 16 evaluation states instead of 64: the evaluation then reuses the TO phase's compiled batch (speed only)
-    monkeypatch.setattr(train, "GENERIC_EVAL_STATES", 16)
+    monkeypatch.setattr(training, "GENERIC_EVAL_STATES", 16)
     config = CactoConfig.for_task(
         THIRD_PARTY_ID,
         total_updates=20,
@@ -270,14 +272,14 @@ def test_third_party_task_trains_and_is_evaluated_on_sampled_states(monkeypatch)
     )
     task = cacto_envs.make_task(THIRD_PARTY_ID)
     params = task.default_params()
-    result = train.train(THIRD_PARTY_ID, config, seed=3, progress=False)
+    result = training.train(THIRD_PARTY_ID, config, seed=3, progress=False)
     assert result.run_dir is None and result.progress.updates == 20 and len(result.metrics) == 1
     row = result.metrics[0]
     for key in ("critic_loss", "actor_loss", "value_error", "gradient_error", "to_mean_cost"):
         assert math.isfinite(row[key]), key
     assert row["buffer_size"] == (16 - row["to_failed"]) * (task.horizon + 1)
     # no Hard Region grid: the fixed sample of start states, scored without a reference (R, G undefined)
-    evalset = train.evaluation_set(task, params)
+    evalset = training.evaluation_set(task, params)
     assert evalset.kind == "sampled start states" and evalset.reference is None
     keys = jax.random.split(jax.random.PRNGKey(0), 16)
     expected = np.stack([np.asarray(task.sample_initial_state(k, params)) for k in keys])
@@ -296,7 +298,7 @@ def test_third_party_task_trains_and_is_evaluated_on_sampled_states(monkeypatch)
 def test_cacto_sl_beats_the_naive_warm_start_on_the_point_mass():
     """The main job's budget: the default CACTO-SL point-mass run, stopped after 9 minutes."""
     config = CactoConfig.for_task(TASK_ID, "cacto-sl", max_minutes=9)
-    result = train.train(TASK_ID, config, seed=0, progress=False)
+    result = training.train(TASK_ID, config, seed=0, progress=False)
     policy, naive = result.final_eval["policy"], result.final_eval["naive"]
     assert policy["mean_cost"] < naive["mean_cost"], (policy, naive)
     if evaluate.load_reference(TASK_ID) is None:

@@ -142,7 +142,8 @@ def _to_phase(task, params, config, state: TrainState, iteration: int):
         warm = "actor"
         policy = networks.make_policy(config.network, state.nets.actor, state.nets.normalizer)
         us_init = evaluate.policy_warm_starts(task, policy, x0s, params)
-    sol = solve_batch(task, x0s, us_init, params=params, config=ILQRConfig.for_task(task.id, warm_start=warm))
+    budget = warm if config.to_budget == "calibrated" else "naive"
+    sol = solve_batch(task, x0s, us_init, params=params, config=ILQRConfig.for_task(task.id, warm_start=budget))
     return sol, np.asarray(sol.success), key, warm
 
 
