@@ -133,10 +133,13 @@ def _plot(cells: list[dict], path: Path) -> None:
 
 
 def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "") -> dict:
-    cells = []
-    for task_id in tasks:
-        for algo in algos:
-            for seed in range(seeds):
+    """Run every cell (seeds outermost, so a partial benchmark covers every task and algo); the result file and
+    the plot are rewritten after each cell."""
+    path = Path(out) if out else RESULTS / f"time_to_result_{jax.default_backend()}.json"
+    cells, result = [], {}
+    for seed in range(seeds):
+        for task_id in tasks:
+            for algo in algos:
                 cell = run_cell(task_id, algo, seed, minutes, overrides)
                 f = cell["final"] or {}
                 print(
@@ -145,19 +148,18 @@ def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "
                     flush=True,
                 )
                 cells.append(cell)
-    result = {
-        "benchmark": "time_to_result",
-        "targets": {"R": TARGET_R, "G": TARGET_G},
-        "minutes": minutes,
-        "overrides": overrides,
-        "cells": cells,
-        "provenance": {**provenance(), "load_average_end": os.getloadavg()},
-    }
-    path = Path(out) if out else RESULTS / f"time_to_result_{jax.default_backend()}.json"
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, path)
-    _plot(cells, path.with_suffix(".png"))
+                result = {
+                    "benchmark": "time_to_result",
+                    "targets": {"R": TARGET_R, "G": TARGET_G},
+                    "minutes": minutes,
+                    "overrides": overrides,
+                    "cells": cells,
+                    "provenance": {**provenance(), "load_average_end": os.getloadavg()},
+                }
+                tmp = path.with_name(f".{path.name}.tmp")
+                tmp.write_text(json.dumps(result, indent=1))
+                os.replace(tmp, path)
+                _plot(cells, path.with_suffix(".png"))
     print(f"wrote {path} and {path.with_suffix('.png')}")
     return result
 
