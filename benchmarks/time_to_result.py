@@ -6,7 +6,8 @@
 Each cell (task, algo, seed) is one ``cacto_algo.train`` run with the per-task defaults and a wall-time budget
 (``max_minutes``, TO and evaluation included), evaluated after every iteration on the Hard Region grid
 (policy-warm-started iLQR, scored against the committed reference optimum). Cells run one after another in this
-process (the machine has 2 cores: parallel cells would only share them); a finished cell's curve is stored in
+process, each in a fresh subprocess (the machine has 2 cores: parallel cells would only share them; a fresh
+process pays its own compilation, as a user's run does); a finished cell's curve is stored in
 ``out/time_to_result/cells/`` and never run again, so an interrupted benchmark resumes where it stopped.
 Writes benchmarks/results/time_to_result_<backend>.json (every curve, the reference rows, the time each cell
 first reached R >= 0.95 and G >= 0.99) and a PNG of median and quartiles over seeds.
@@ -17,6 +18,8 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -54,9 +57,35 @@ def _curve(metrics: list) -> list[dict]:
     return rows
 
 
+def _cell_name(task_id: str, algo: str, seed: int, minutes: float) -> str:
+    return f"{task_id}-{algo}-s{seed}-{minutes:g}min"
+
+
+def run_cell_isolated(task_id: str, algo: str, seed: int, minutes: float, overrides: dict) -> dict:
+    """:func:`run_cell` in a fresh process (or its stored result): every cell pays its own compilation, as a
+    user's run does; in one process a later cell would reuse the iLQR programs an earlier one compiled."""
+    path = CELLS / f"{_cell_name(task_id, algo, seed, minutes)}.json"
+    if not path.is_file():
+        args = [
+            sys.executable,
+            "-m",
+            "benchmarks.time_to_result",
+            "--cell",
+            task_id,
+            algo,
+            str(seed),
+            "--minutes",
+            str(minutes),
+            "--override",
+            json.dumps(overrides),
+        ]
+        subprocess.run(args, check=True, cwd=Path(__file__).resolve().parent.parent)
+    return json.loads(path.read_text())
+
+
 def run_cell(task_id: str, algo: str, seed: int, minutes: float, overrides: dict) -> dict:
     """One training run (or its stored result)."""
-    name = f"{task_id}-{algo}-s{seed}-{minutes:g}min"
+    name = _cell_name(task_id, algo, seed, minutes)
     path = CELLS / f"{name}.json"
     if path.is_file():
         return json.loads(path.read_text())
@@ -140,7 +169,7 @@ def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "
     for seed in range(seeds):
         for task_id in tasks:
             for algo in algos:
-                cell = run_cell(task_id, algo, seed, minutes, overrides)
+                cell = run_cell_isolated(task_id, algo, seed, minutes, overrides)
                 f = cell["final"] or {}
                 print(
                     f"{task_id} {algo} seed {seed}: R {f.get('best_basin_rate')}, G {f.get('gap_closed')}, "
@@ -172,5 +201,9 @@ if __name__ == "__main__":
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--override", default="{}", help="JSON of CactoConfig overrides for every cell")
     p.add_argument("--out", default="")
+    p.add_argument("--cell", nargs=3, metavar=("TASK", "ALGO", "SEED"), help="run one cell in this process")
     a = p.parse_args()
+    if a.cell:
+        run_cell(a.cell[0], a.cell[1], int(a.cell[2]), a.minutes, json.loads(a.override))
+        sys.exit(0)
     main(a.tasks, a.algos, a.seeds, a.minutes, json.loads(a.override), a.out)
