@@ -1,7 +1,7 @@
 """Time to result: best-basin rate R, gap closed G and mean TO cost against wall time, for cacto and cacto-sl.
 
     python -m benchmarks.time_to_result [--tasks CactoPointMass-v0 CactoSingleIntegrator-v0] \
-        [--algos cacto-sl cacto] [--seeds 3] [--minutes 10]
+        [--algos cacto-sl cacto cacto-sl-relu cacto-siren] [--seeds 3] [--minutes 8] [--cached-only]
 
 Each cell (task, algo, seed) is one ``cacto_algo.train`` run with the per-task defaults and a wall-time budget
 (``max_minutes``, TO and evaluation included), evaluated after every iteration on the Hard Region grid
@@ -33,6 +33,12 @@ from cacto_algo.training import train
 RESULTS = Path(__file__).parent / "results"
 CELLS = Path("out/time_to_result/cells")
 TARGET_R, TARGET_G = 0.95, 0.99
+#: Named ablations usable as an algo: (configuration, overrides). They separate the two changes CACTO-SL makes
+#: to CACTO: the SIREN critic and the Sobolev loss.
+ABLATIONS = {
+    "cacto-sl-relu": ("cacto-sl", {"network": {"critic_activation": "relu"}}),  # Sobolev loss, ReLU critic
+    "cacto-siren": ("cacto", {"network": {"critic_activation": "siren"}}),  # value loss, SIREN critic
+}
 
 
 def _curve(metrics: list) -> list[dict]:
@@ -89,7 +95,8 @@ def run_cell(task_id: str, algo: str, seed: int, minutes: float, overrides: dict
     path = CELLS / f"{name}.json"
     if path.is_file():
         return json.loads(path.read_text())
-    config = CactoConfig.for_task(task_id, algo, max_minutes=minutes, **overrides)
+    base, variant = ABLATIONS.get(algo, (algo, {}))
+    config = CactoConfig.for_task(task_id, base, max_minutes=minutes, **{**variant, **overrides})
     run_dir = Path("out/time_to_result/runs") / name
     start = time.perf_counter()
     result = train(task_id, config, seed=seed, run_dir=run_dir, resume=True, progress=False)
@@ -161,7 +168,7 @@ def _plot(cells: list[dict], path: Path) -> None:
     fig.savefig(path)
 
 
-def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "") -> dict:
+def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "", cached_only: bool = False) -> dict:
     """Run every cell (seeds outermost, so a partial benchmark covers every task and algo); the result file and
     the plot are rewritten after each cell."""
     path = Path(out) if out else RESULTS / f"time_to_result_{jax.default_backend()}.json"
@@ -169,6 +176,9 @@ def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "
     for seed in range(seeds):
         for task_id in tasks:
             for algo in algos:
+                stored = CELLS / f"{_cell_name(task_id, algo, seed, minutes)}.json"
+                if cached_only and not stored.is_file():
+                    continue
                 cell = run_cell_isolated(task_id, algo, seed, minutes, overrides)
                 f = cell["final"] or {}
                 print(
@@ -201,9 +211,10 @@ if __name__ == "__main__":
     p.add_argument("--minutes", type=float, default=10.0)
     p.add_argument("--override", default="{}", help="JSON of CactoConfig overrides for every cell")
     p.add_argument("--out", default="")
+    p.add_argument("--cached-only", action="store_true", help="aggregate the stored cells only, run none")
     p.add_argument("--cell", nargs=3, metavar=("TASK", "ALGO", "SEED"), help="run one cell in this process")
     a = p.parse_args()
     if a.cell:
         run_cell(a.cell[0], a.cell[1], int(a.cell[2]), a.minutes, json.loads(a.override))
         sys.exit(0)
-    main(a.tasks, a.algos, a.seeds, a.minutes, json.loads(a.override), a.out)
+    main(a.tasks, a.algos, a.seeds, a.minutes, json.loads(a.override), a.out, a.cached_only)
