@@ -172,6 +172,10 @@ class CactoConfig:
         "calibrated" -- the naive budget (p99) in the first iteration, the actor budget (p50) after
         (CACTO-BIC IV-A); "naive" -- the p99 budget throughout (fewer solves hit the cap and are dropped; the
         dropped ones are the warm starts farthest from a minimum, often those of the hard starts).
+      to_compaction: let iLQR compact the batch as problems stop (``ILQRConfig.compact``) in the TO phase and the
+        evaluation. Same answers; compaction runs each solve ~2.5x faster but compiles one program per batch
+        size it visits: measured on the point mass (300 problems, this CPU under load), 59 s for the first solve
+        and 1.9 s after with it, 17 s and 4.9 s without. Off pays for runs of fewer than ~15 iterations.
       td_n: n of the TD(n) targets.
       batch_size: samples per gradient step.
       buffer_size: replay-buffer capacity in samples (a ring; each TO solution gives T + 1 samples).
@@ -195,6 +199,7 @@ class CactoConfig:
     total_updates: int = 30_000
     updates_schedule: tuple[int, ...] = (1000, 4000, 7000, 10000, 13000, 15000)
     to_budget: str = "calibrated"
+    to_compaction: bool = False
     td_n: int = 50
     batch_size: int = 2048
     buffer_size: int = 2**17

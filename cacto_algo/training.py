@@ -124,7 +124,8 @@ def evaluate_policy(
 ) -> tuple[dict, evaluate.WarmStartResult]:
     """The actor's row (TO from its warm starts, scored) next to the reference rows, and the raw result."""
     policy = networks.make_policy(config.network, nets.actor, nets.normalizer)
-    result = evaluate.warmstart_costs(task, policy, evalset.x0s, params)
+    ilqr = dataclasses.replace(evaluate.default_config(task), compact=config.to_compaction)
+    result = evaluate.warmstart_costs(task, policy, evalset.x0s, params, config=ilqr)
     row = dataclasses.asdict(evaluate.score(result, evalset.reference))
     row["policy_alone_cost"] = float(np.mean(result.warm_start_cost))
     row["seconds"] = result.seconds
@@ -143,7 +144,8 @@ def _to_phase(task, params, config, state: TrainState, iteration: int):
         policy = networks.make_policy(config.network, state.nets.actor, state.nets.normalizer)
         us_init = evaluate.policy_warm_starts(task, policy, x0s, params)
     budget = warm if config.to_budget == "calibrated" else "naive"
-    sol = solve_batch(task, x0s, us_init, params=params, config=ILQRConfig.for_task(task.id, warm_start=budget))
+    ilqr = ILQRConfig.for_task(task.id, warm_start=budget, compact=config.to_compaction)
+    sol = solve_batch(task, x0s, us_init, params=params, config=ilqr)
     return sol, np.asarray(sol.success), key, warm
 
 
