@@ -117,6 +117,7 @@ def run_cell(task_id: str, algo: str, seed: int, minutes: float, overrides: dict
         "seconds_to_target": reached[0] if reached else None,
         "reference_rows": {k: v for k, v in result.final_eval.items() if k != "policy"},
         "wall_seconds": time.perf_counter() - start,
+        "load_average_end": os.getloadavg(),  # the machine is shared: how busy it was over the last minutes
     }
     CELLS.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp")
