@@ -1,5 +1,7 @@
 """The evaluation protocol: the Hard Region grid (every navigation task), warm-start costs, scores, the reference."""
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -172,3 +174,32 @@ def test_reference_warm_starts():
     assert not np.any(side[:, :, 0])
     with pytest.raises(ValueError, match="not a navigation task"):
         evaluate.reference_warm_starts(cacto_envs.make_task("CactoToy1D-v0"), grid)
+
+
+def test_committed_reference_point_mass(tmp_path):
+    task = cacto_envs.make_task("CactoPointMass-v0")
+    ref = evaluate.load_reference(task.id)
+    assert ref is not None, "benchmarks/results/reference_optimum.json lacks CactoPointMass-v0"
+    grid = hard_region_grid(task)
+    np.testing.assert_array_equal(ref.points, grid.points)
+    assert set(evaluate.REFERENCE_ROWS) <= set(ref.rows)
+    assert np.all(ref.best <= ref.naive + 1e-6)
+    for name, row_costs in ref.rows.items():
+        assert np.all(ref.best <= row_costs + 1e-6), name
+    rows = evaluate.reference_scores(task, ref)
+    assert rows["naive"].gap_closed == 0.0 and rows["naive"].n == grid.points.shape[0]
+    assert rows["side push"].best_basin_rate > rows["naive"].best_basin_rate
+
+    # absent file or task -> None; a changed grid -> a clear error
+    assert evaluate.load_reference(task.id, tmp_path / "missing.json") is None
+    data = json.loads(evaluate.reference_path().read_text())
+    path = tmp_path / "ref.json"
+    path.write_text(json.dumps({"tasks": {}}))
+    assert evaluate.load_reference(task.id, path) is None
+    entry = data["tasks"][task.id]
+    entry["points"] = entry["points"][1:]
+    entry["x0s"], entry["best"] = entry["x0s"][1:], entry["best"][1:]
+    entry["rows"] = {n: {"cost": r["cost"][1:]} for n, r in entry["rows"].items()}
+    path.write_text(json.dumps({"tasks": {task.id: entry}}))
+    with pytest.raises(ValueError, match="stale"):
+        evaluate.load_reference(task.id, path)
