@@ -22,10 +22,14 @@ class TaskDefaults:
     buffer_size: int
     actor_weight_decay: float = 1e-3
     critic_weight_decay: float = 1e-1
+    to_budget: str = "calibrated"
 
 
 TASK_DEFAULTS: dict[str, TaskDefaults] = {
-    "CactoSingleIntegrator-v0": TaskDefaults(200, 25_000, 25, 2048, 2**16),
+    # to_budget "naive": with the calibrated actor budget (p50 = 16 iterations) 70-100% of the actor-warm-started
+    # solves hit the cap and were dropped (measured: TO success 0.30, 0.00, 0.17, 0.01 in iterations 2-5 of an
+    # 8-minute run, whose learning then stalled at R 0.23 / G 0.66); the p99 budget (61) keeps them.
+    "CactoSingleIntegrator-v0": TaskDefaults(200, 25_000, 25, 2048, 2**16, to_budget="naive"),
     "CactoPointMass-v0": TaskDefaults(300, 30_000, 50, 2048, 2**17),
     "CactoDubinsCar-v0": TaskDefaults(500, 200_000, 50, 2048, 2**16, actor_weight_decay=1e-2),
     "CactoManipulator-v0": TaskDefaults(550, 330_000, 50, 1024, 2**17),
