@@ -18,6 +18,7 @@ import sys
 import textwrap
 
 import numpy as np
+import pytest
 
 SCRIPT = textwrap.dedent(
     """
@@ -69,6 +70,7 @@ def _run_all(tmp_path, device_counts) -> list[dict]:
     return [dict(np.load(out)) for out in outs]
 
 
+@pytest.mark.slow  # ~35 s (two subprocesses, each compiling iLQR): keeps the default run well under 10 minutes
 def test_sharded_equals_one_device(tmp_path):
     one, four = _run_all(tmp_path, (1, 4))
     assert int(one["devices"]) == 1 and not bool(one["mesh"])
