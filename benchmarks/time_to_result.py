@@ -18,7 +18,6 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import subprocess
 import sys
 import time
 from pathlib import Path
@@ -26,6 +25,7 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from benchmarks import cells
 from benchmarks.provenance import provenance
 from cacto_algo.config import CactoConfig
 from cacto_algo.training import train
@@ -41,52 +41,15 @@ ABLATIONS = {
 }
 
 
-def _curve(metrics: list) -> list[dict]:
-    rows = []
-    for m in metrics:
-        if "eval" not in m:
-            continue
-        p = m["eval"]["policy"]
-        rows.append(
-            {
-                "iteration": m["iteration"],
-                "updates": m["updates"],
-                "to_problems": m["to_problems"],
-                "wall_seconds": m["wall_seconds"],
-                "mean_cost": p["mean_cost"],
-                "best_basin_rate": p["best_basin_rate"],
-                "gap_closed": p["gap_closed"],
-                "policy_alone_cost": p.get("policy_alone_cost"),
-                "to_success_rate": m["to_success_rate"],
-            }
-        )
-    return rows
-
-
 def _cell_name(task_id: str, algo: str, seed: int, minutes: float) -> str:
     return f"{task_id}-{algo}-s{seed}-{minutes:g}min"
 
 
 def run_cell_isolated(task_id: str, algo: str, seed: int, minutes: float, overrides: dict) -> dict:
-    """:func:`run_cell` in a fresh process (or its stored result): every cell pays its own compilation, as a
-    user's run does; in one process a later cell would reuse the iLQR programs an earlier one compiled."""
+    """:func:`run_cell` in a fresh process (or its stored result), see ``benchmarks.cells``."""
     path = CELLS / f"{_cell_name(task_id, algo, seed, minutes)}.json"
-    if not path.is_file():
-        args = [
-            sys.executable,
-            "-m",
-            "benchmarks.time_to_result",
-            "--cell",
-            task_id,
-            algo,
-            str(seed),
-            "--minutes",
-            str(minutes),
-            "--override",
-            json.dumps(overrides),
-        ]
-        subprocess.run(args, check=True, cwd=Path(__file__).resolve().parent.parent)
-    return json.loads(path.read_text())
+    argv = ["--cell", task_id, algo, str(seed), "--minutes", str(minutes), "--override", json.dumps(overrides)]
+    return cells.run_isolated(path, "benchmarks.time_to_result", argv)
 
 
 def run_cell(task_id: str, algo: str, seed: int, minutes: float, overrides: dict) -> dict:
@@ -100,7 +63,7 @@ def run_cell(task_id: str, algo: str, seed: int, minutes: float, overrides: dict
     run_dir = Path("out/time_to_result/runs") / name
     start = time.perf_counter()
     result = train(task_id, config, seed=seed, run_dir=run_dir, resume=True, progress=False)
-    curve = _curve(result.metrics)
+    curve = cells.eval_curve(result.metrics)
     reached = [
         r["wall_seconds"]
         for r in curve
@@ -119,23 +82,20 @@ def run_cell(task_id: str, algo: str, seed: int, minutes: float, overrides: dict
         "wall_seconds": time.perf_counter() - start,
         "load_average_end": os.getloadavg(),  # the machine is shared: how busy it was over the last minutes
     }
-    CELLS.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(cell, indent=1, allow_nan=True))
-    os.replace(tmp, path)
+    cells.write_json(path, cell)
     return cell
 
 
-def _plot(cells: list[dict], path: Path) -> None:
+def _plot(runs: list[dict], path: Path) -> None:
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
-    tasks = sorted({c["task"] for c in cells})
+    tasks = sorted({c["task"] for c in runs})
     fig = Figure(figsize=(15, 4.2 * len(tasks)), dpi=90)
     FigureCanvasAgg(fig)
     metrics = [("best_basin_rate", "best-basin rate R"), ("gap_closed", "gap closed G"), ("mean_cost", "mean TO cost")]
     for row, task in enumerate(tasks):
-        group = [c for c in cells if c["task"] == task]
+        group = [c for c in runs if c["task"] == task]
         for col, (key, label) in enumerate(metrics):
             ax = fig.add_subplot(len(tasks), 3, 3 * row + col + 1)
             for algo in sorted({c["algo"] for c in group}):
@@ -173,7 +133,7 @@ def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "
     """Run every cell (seeds outermost, so a partial benchmark covers every task and algo); the result file and
     the plot are rewritten after each cell."""
     path = Path(out) if out else RESULTS / f"time_to_result_{jax.default_backend()}.json"
-    cells, result = [], {}
+    done, result = [], {}
     for seed in range(seeds):
         for task_id in tasks:
             for algo in algos:
@@ -187,19 +147,17 @@ def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "
                     f"cost {f.get('mean_cost')}, to target {cell['seconds_to_target']} s",
                     flush=True,
                 )
-                cells.append(cell)
+                done.append(cell)
                 result = {
                     "benchmark": "time_to_result",
                     "targets": {"R": TARGET_R, "G": TARGET_G},
                     "minutes": minutes,
                     "overrides": overrides,
-                    "cells": cells,
+                    "cells": done,
                     "provenance": {**provenance(), "load_average_end": os.getloadavg()},
                 }
-                tmp = path.with_name(f".{path.name}.tmp")
-                tmp.write_text(json.dumps(result, indent=1))
-                os.replace(tmp, path)
-                _plot(cells, path.with_suffix(".png"))
+                cells.write_json(path, result)
+                _plot(done, path.with_suffix(".png"))
     print(f"wrote {path} and {path.with_suffix('.png')}")
     return result
 

@@ -2,8 +2,8 @@
 
 ``TASK_DEFAULTS`` holds the numbers of the authors' JAX code (reference/algorithm.md, "Per-task numbers"):
 TO problems per iteration N, total updates, TD n, batch, replay size, weight decays. ``GENERIC`` is what a task
-missing from the table (a third party's) gets. ``ALGORITHM_PRESETS`` is what distinguishes CACTO from
-CACTO-SL. ``CactoConfig.for_task`` merges preset, task row and user overrides, in that order.
+missing from the table (a third party's) gets. ``ALGORITHM_PRESETS`` is what distinguishes CACTO, CACTO-SL
+and CACTO-BIC. ``CactoConfig.for_task`` merges preset, task row and user overrides, in that order.
 """
 
 from __future__ import annotations
@@ -41,7 +41,19 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
 #: A task missing from the table (a third party's): a mid-sized run.
 GENERIC = TaskDefaults(200, 20_000, 25, 1024, 2**16)
 
+#: N every iteration, uniform start states, no std-critic: what CACTO and CACTO-SL share.
+_FULL_BATCHES = {"reduced_fraction": 1.0, "start_sampling": "uniform", "std_critic": False}
+
 ALGORITHM_PRESETS: dict[str, dict] = {
-    "cacto": {"critic_loss": "value", "network": {"critic_activation": "relu"}},
-    "cacto-sl": {"critic_loss": "sobolev", "network": {"critic_activation": "siren"}},
+    "cacto": {"critic_loss": "value", "network": {"critic_activation": "relu"}, **_FULL_BATCHES},
+    "cacto-sl": {"critic_loss": "sobolev", "network": {"critic_activation": "siren"}, **_FULL_BATCHES},
+    # CACTO-SL's critic, plus the std-critic and the biased, reduced batches (N' = N / 4 of 10 N' candidates)
+    "cacto-bic": {
+        "critic_loss": "sobolev",
+        "network": {"critic_activation": "siren"},
+        "reduced_fraction": 0.25,
+        "start_sampling": "biased",
+        "oversampling": 10,
+        "std_critic": True,
+    },
 }

@@ -1,6 +1,6 @@
 """The ``cacto`` command line: ``cacto train``, ``cacto eval``, ``cacto list``, ``cacto demo``.
 
-    cacto train TASK [--algo cacto-sl] [--seed 0] [--minutes M] [--updates N] [--out DIR] [--resume]
+    cacto train TASK [--algo cacto-bic] [--seed 0] [--minutes M] [--updates N] [--out DIR] [--resume]
                                     # train a CACTO-family policy; prints the evaluation table (the policy's
                                     # warm-start score next to the naive / constant-push / side-push rows),
                                     # writes metrics.jsonl, eval.json, checkpoints/ and plots/ into DIR
@@ -25,6 +25,8 @@ import sys
 from pathlib import Path
 
 import numpy as np
+
+from cacto_algo.config import DEFAULT_ALGO
 
 
 class CliError(Exception):
@@ -109,7 +111,7 @@ def _train_config(args: argparse.Namespace, task, out: Path, resuming: bool):
 
     overrides = {field: getattr(args, flag) for flag, field in CONFIG_FLAGS.items() if getattr(args, flag) is not None}
     if not resuming:
-        return CactoConfig.for_task(task.id, args.algo or "cacto-sl", **overrides), args.seed or 0
+        return CactoConfig.for_task(task.id, args.algo or DEFAULT_ALGO, **overrides), args.seed or 0
     saved = json.loads((out / "config.json").read_text())
     base = CactoConfig.from_dict(saved["config"])
     if saved["task"] != task.id:
@@ -207,6 +209,9 @@ def _write_eval_json(result, rows: dict, kind: str, path: Path) -> None:
 def _report_files(run_dir: Path, plot_paths: list) -> None:
     if plot_paths:
         print(f"plots:   {', '.join(str(p) for p in plot_paths)}")
+    bic = sorted((run_dir / "plots" / "bic").glob("iteration_*.png"))
+    if bic:  # CACTO-BIC: the std-critic's variance map and the biased start states of each later TO phase
+        print(f"         {run_dir / 'plots' / 'bic'}/ ({len(bic)} variance maps with the selected start states)")
     print(f"metrics: {run_dir / 'metrics.jsonl'}")
     print(f"eval:    {run_dir / 'eval.json'}")
 
@@ -218,7 +223,7 @@ def _cmd_train(args: argparse.Namespace) -> int:
     _positive_budgets(args)
     with _user_errors():
         task = cacto_envs.make_task(args.task)
-        out = Path(args.out or f"runs/{task.id}-{args.algo or 'cacto-sl'}-s{args.seed or 0}")
+        out = Path(args.out or f"runs/{task.id}-{args.algo or DEFAULT_ALGO}-s{args.seed or 0}")
         if out.exists() and not out.is_dir():
             raise CliError(f"--out {out} is a file, not a directory")
         has_run = bool(checkpoint.list_checkpoints(out / "checkpoints"))
@@ -283,7 +288,7 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     from cacto_algo.config import ALGORITHMS
 
-    parser = _Parser(prog="cacto", description="Trajectory-optimization-guided RL (CACTO, CACTO-SL).")
+    parser = _Parser(prog="cacto", description="Trajectory-optimization-guided RL (CACTO, CACTO-SL, CACTO-BIC).")
     sub = parser.add_subparsers(dest="command", required=True)
 
     train = sub.add_parser(
@@ -294,7 +299,7 @@ def build_parser() -> argparse.ArgumentParser:
         "gets config.json, provenance.json, metrics.jsonl, eval.json, checkpoints/ and plots/.",
     )
     train.add_argument("task", help="a registered task id (see `cacto list`)")
-    train.add_argument("--algo", choices=ALGORITHMS, default=None, help="the configuration (default cacto-sl)")
+    train.add_argument("--algo", choices=ALGORITHMS, default=None, help=f"the configuration (default {DEFAULT_ALGO})")
     train.add_argument("--seed", type=int, default=None, help="the run's seed (default 0)")
     train.add_argument("--updates", type=int, help="the run's update budget (default: the task's, e.g. 30000)")
     train.add_argument(

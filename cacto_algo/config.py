@@ -108,8 +108,11 @@ class ILQRConfig:
 
 CRITIC_ACTIVATIONS = ("siren", "relu", "elu")
 CRITIC_LOSSES = ("value", "sobolev")
-ALGORITHMS = ("cacto", "cacto-sl")
+ALGORITHMS = ("cacto", "cacto-sl", "cacto-bic")
+#: The configuration of ``cacto train``, of the facade and of ``CactoConfig.for_task``.
+DEFAULT_ALGO = "cacto-bic"
 TO_BUDGETS = ("calibrated", "naive")
+START_SAMPLINGS = ("uniform", "biased")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -153,11 +156,15 @@ class CactoConfig:
     """One CACTO-family training run (``cacto_algo.train``). Build it with :meth:`for_task`.
 
     The configurations of the papers differ only in these fields:
-      * ``cacto``    (CACTO, RA-L 2023): ReLU critic, plain value loss.
-      * ``cacto-sl`` (CACTO-SL, L4DC 2024): SIREN critic, Sobolev loss (value + value-gradient matching).
+      * ``cacto``     (CACTO, RA-L 2023): ReLU critic, plain value loss, N uniform start states per iteration.
+      * ``cacto-sl``  (CACTO-SL, L4DC 2024): SIREN critic, Sobolev loss (value + value-gradient matching).
+      * ``cacto-bic`` (CACTO-BIC, the default): CACTO-SL plus a std-critic, and from the second iteration on
+        N' = 25% of N start states, the highest-variance of 10 N' feasible candidates (biased initial conditions).
+      The paper's ablation "reduced batches, uniform start states" is ``cacto-bic`` with
+      ``start_sampling="uniform", std_critic=False``.
 
     Attributes:
-      algo: the name of the configuration ("cacto" or "cacto-sl"), written next to every result.
+      algo: the name of the configuration ("cacto", "cacto-sl" or "cacto-bic"), written next to every result.
       network: critic and actor architectures.
       critic_loss: "value" (mean (y - V)^2) or "sobolev" (adds the logsym value-gradient term).
       gradient_weight: k_s, the ONE Sobolev weight; it scales the GRADIENT term:
@@ -176,6 +183,16 @@ class CactoConfig:
         evaluation. Same answers; compaction runs each solve ~2.5x faster but compiles one program per batch
         size it visits: measured on the point mass (300 problems, this CPU under load), 59 s for the first solve
         and 1.9 s after with it, 17 s and 4.9 s without. Off pays for runs of fewer than ~15 iterations.
+      reduced_fraction: N' = max(1, round(reduced_fraction * N)), the TO problems of every iteration after the
+        first (CACTO-BIC: 0.25; 1.0 keeps N throughout).
+      start_sampling: how the start states of the iterations after the first are drawn: "uniform" (from
+        ``task.sample_initial_state``) or "biased" (the N' of ``oversampling * N'`` feasible uniform candidates
+        with the highest variance exp(s(x)) predicted by the std-critic; needs ``std_critic``).
+      oversampling: candidates per kept start state of the biased sampling (CACTO-BIC: 10).
+      std_critic: train the std-critic s(x) (the critic's architecture; a log-variance of the critic's TD
+        error, Gaussian NLL mean[s + e^2 exp(-s)]) after the actor-critic updates of each iteration, as many
+        steps on fresh batches.
+      std_critic_lr, std_critic_weight_decay: its AdamW settings.
       td_n: n of the TD(n) targets.
       batch_size: samples per gradient step.
       buffer_size: replay-buffer capacity in samples (a ring; each TO solution gives T + 1 samples).
@@ -191,7 +208,7 @@ class CactoConfig:
       keep_checkpoints: how many checkpoints the run directory keeps (the newest).
     """
 
-    algo: str = "cacto-sl"
+    algo: str = DEFAULT_ALGO
     network: NetworkConfig = NetworkConfig()
     critic_loss: str = "sobolev"
     gradient_weight: float = 1e3
@@ -200,6 +217,12 @@ class CactoConfig:
     updates_schedule: tuple[int, ...] = (1000, 4000, 7000, 10000, 13000, 15000)
     to_budget: str = "calibrated"
     to_compaction: bool = False
+    reduced_fraction: float = 0.25
+    start_sampling: str = "biased"
+    oversampling: int = 10
+    std_critic: bool = True
+    std_critic_lr: float = 1e-3
+    std_critic_weight_decay: float = 1e-1
     td_n: int = 50
     batch_size: int = 2048
     buffer_size: int = 2**17
@@ -218,8 +241,15 @@ class CactoConfig:
             raise ValueError(f"critic_loss must be one of {CRITIC_LOSSES}, got {self.critic_loss!r}")
         if self.to_budget not in TO_BUDGETS:
             raise ValueError(f"to_budget must be one of {TO_BUDGETS}, got {self.to_budget!r}")
+        if self.start_sampling not in START_SAMPLINGS:
+            raise ValueError(f"start_sampling must be one of {START_SAMPLINGS}, got {self.start_sampling!r}")
+        if self.start_sampling == "biased" and not self.std_critic:
+            raise ValueError("start_sampling='biased' scores candidates with the std-critic: it needs std_critic=True")
+        if not (isinstance(self.reduced_fraction, (int, float)) and 0 < self.reduced_fraction <= 1):
+            raise ValueError(f"reduced_fraction must be in (0, 1], got {self.reduced_fraction!r}")
         positive = (
             "to_problems",
+            "oversampling",
             "total_updates",
             "td_n",
             "batch_size",
@@ -236,10 +266,10 @@ class CactoConfig:
         if not schedule or min(schedule) < 1:
             raise ValueError(f"updates_schedule must be a non-empty tuple of positive ints, got {schedule}")
         object.__setattr__(self, "updates_schedule", schedule)
-        for name in ("actor_lr", "critic_lr"):
+        for name in ("actor_lr", "critic_lr", "std_critic_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("actor_weight_decay", "critic_weight_decay", "gradient_weight"):
+        for name in ("actor_weight_decay", "critic_weight_decay", "std_critic_weight_decay", "gradient_weight"):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.target_rate <= 1:
@@ -247,17 +277,23 @@ class CactoConfig:
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError(f"max_minutes must be > 0 (or None), got {self.max_minutes}")
 
+    def problems_at(self, iteration: int) -> int:
+        """The TO problems of iteration ``iteration`` (0-based): N, then N'."""
+        if iteration == 0:
+            return self.to_problems
+        return max(1, round(self.reduced_fraction * self.to_problems))
+
     def updates_at(self, iteration: int) -> int:
         """K of iteration ``iteration`` (0-based) before the cut to the remaining budget."""
         return self.updates_schedule[min(iteration, len(self.updates_schedule) - 1)]
 
     @classmethod
-    def for_task(cls, task_id: str, algo: str = "cacto-sl", **overrides) -> CactoConfig:
+    def for_task(cls, task_id: str, algo: str = DEFAULT_ALGO, **overrides) -> CactoConfig:
         """The configuration ``algo`` with the per-task defaults (``cacto_algo.algo_defaults``) for ``task_id``.
 
         Args:
           task_id: a task id; one missing from the table gets ``algo_defaults.GENERIC``.
-          algo: "cacto" or "cacto-sl".
+          algo: "cacto", "cacto-sl" or "cacto-bic" (the default).
           **overrides: any field; ``network`` may also be given as a dict of NetworkConfig fields.
         """
         from cacto_algo import algo_defaults

@@ -2,7 +2,7 @@
 
     from cacto_algo import Cacto
 
-    model = Cacto("CactoPointMass-v0", algo="cacto-sl", seed=0).learn(minutes=5)
+    model = Cacto("CactoPointMass-v0", algo="cacto-bic", seed=0).learn(minutes=5)
     action = model.policy(obs)          # Gymnasium actions in [-1, 1], one observation or a batch
     model.learn(total_updates=2000)     # continues the same run (resumed from its last checkpoint)
     model.save("runs/pm")               # config.json, metrics.jsonl, the newest checkpoint
@@ -29,7 +29,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cacto_algo import checkpoint, networks, training
-from cacto_algo.config import CactoConfig
+from cacto_algo.config import DEFAULT_ALGO, CactoConfig
 
 #: The files of a run directory that ``save`` copies (when present), besides the newest checkpoint.
 RUN_FILES = ("config.json", "provenance.json", "metrics.jsonl", "eval.json")
@@ -45,7 +45,7 @@ class Cacto:
 
     Args:
       task_id: a registered task id (``cacto_envs.list_tasks()``, third-party tasks included).
-      algo: "cacto" or "cacto-sl".
+      algo: "cacto", "cacto-sl" or "cacto-bic" (the default).
       seed: the run's seed.
       run_dir: where the run lives (config, metrics, checkpoints); None: a temporary directory, removed when the
         object is garbage-collected (use :meth:`save` to keep the run).
@@ -60,7 +60,7 @@ class Cacto:
     def __init__(
         self,
         task_id: str,
-        algo: str = "cacto-sl",
+        algo: str = DEFAULT_ALGO,
         seed: int = 0,
         run_dir: str | os.PathLike | None = None,
         config: CactoConfig | None = None,

@@ -15,6 +15,9 @@ Actor (model-based: the gradient flows through the task's own f and l, not throu
   mean over non-terminal samples of Q(x, mu(x)) = l(x, u) + V(f(x, u)),  u = action_to_control(mu(x)).
   The authors' code linearized this Q around the current action (fixed dV and df/du); here the exact Q is
   differentiated, which is the same to first order and needs no second copy of the dynamics' Jacobian.
+Std-critic s(x) (CACTO-BIC; the critic's architecture, read as the log-variance of the critic's TD error):
+  e = y - V(x) (no gradient into the critic or y),  Gaussian NLL  mean [ s(x) + e^2 exp(-s(x)) ],
+  minimized pointwise by s(x) = log E[e^2 | x]: exp(s) estimates the critic's squared error at x.
 """
 
 from __future__ import annotations
@@ -97,4 +100,37 @@ def actor_loss(
     return loss, {"actor_loss": loss}
 
 
-__all__ = ["logsym", "td_target", "critic_loss", "q_value", "actor_loss"]
+def gaussian_nll(log_variance: jax.Array, error: jax.Array) -> jax.Array:
+    """mean [s + e^2 exp(-s)]: the negative log-likelihood (up to 1/2 and a constant) of errors e ~ N(0, exp(s)).
+
+    Its pointwise minimizer is s = log e^2, so a network trained on it estimates log E[e^2 | x].
+    """
+    return jnp.mean(log_variance + error**2 * jnp.exp(-log_variance))
+
+
+def std_critic_loss(
+    std_layers,
+    critic_layers,
+    target_layers,
+    normalizer,
+    batch: Batch,
+    *,
+    net: NetworkConfig,
+    task: Task,
+    params: Params,
+):
+    """The std-critic's Gaussian NLL on the critic's TD error (see the module docstring) and its metrics.
+
+    Returns:
+      (loss, {"std_loss", "std_log_variance", "td_error_sq"}): the means over the batch of the loss, of s(x)
+      and of e^2 (what exp(s) should match on average).
+    """
+    y = td_target(net, target_layers, normalizer, task, params, batch)
+    v = jax.vmap(lambda x: networks.state_value(net, critic_layers, normalizer, task, params, x))(batch.x)
+    error = jax.lax.stop_gradient(y - v)
+    s = jax.vmap(lambda x: networks.state_value(net, std_layers, normalizer, task, params, x))(batch.x)
+    loss = gaussian_nll(s, error)
+    return loss, {"std_loss": loss, "std_log_variance": jnp.mean(s), "td_error_sq": jnp.mean(error**2)}
+
+
+__all__ = ["logsym", "td_target", "critic_loss", "q_value", "actor_loss", "gaussian_nll", "std_critic_loss"]

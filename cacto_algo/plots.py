@@ -7,6 +7,8 @@ What is drawn (each only where it applies to the task):
                      plane, t = 0 (CACTO-SL Fig. 9), with the obstacles and the goal;
   trajectories.png   navigation tasks: the TO solutions on the evaluation set from the naive (zero) warm start
                      and from the policy's warm start, side by side;
+  bic/iteration_NNN.png  CACTO-BIC on navigation tasks (written by ``train`` in each biased TO phase): the
+                     std-critic's variance map with the candidates and the selected start states;
   curves.png         every task: the policy's evaluation score (mean TO cost, and R, G when known) against the
                      TO problems solved and against the wall time, next to the reference rows (horizontal lines).
 
@@ -16,6 +18,7 @@ Nothing here names a task: a task is drawn in the x-y plane when it declares ``n
 
 from __future__ import annotations
 
+import functools
 import math
 from pathlib import Path
 
@@ -62,8 +65,18 @@ def _field_axes(ax, params, title: str) -> None:
 # ---- the critic's value map ----------------------------------------------------------------------------------
 
 
-def value_map(result, task, params, points: int = VALUE_MAP_POINTS, extent: float = VALUE_MAP_EXTENT):
-    """V(rest_state_at(p)) on a points x points grid over [-extent, extent]^2.
+@functools.partial(jax.jit, static_argnames=("task", "net"))
+def _rest_values(layers, normalizer, params, ps, keys, *, task, net):
+    """The network ``layers`` (a critic-shaped net) at the state at rest at each point p; NaN off the task."""
+    states = jax.vmap(lambda p, k: task.rest_state_at(p, k, params))(ps, keys)
+    placed = jax.vmap(lambda x: task.position(x, params))(states)
+    v = jax.vmap(lambda x: networks.state_value(net, layers, normalizer, task, params, x))(states)
+    reached = jnp.linalg.norm(placed - ps, axis=1) <= 1e-3
+    return jnp.where(reached & jnp.isfinite(v), v, jnp.nan)
+
+
+def rest_map(task, params, net, layers, normalizer, points: int = VALUE_MAP_POINTS, extent: float = VALUE_MAP_EXTENT):
+    """A critic-shaped network's output at rest_state_at(p), t = 0, on a points x points grid of [-extent, extent]^2.
 
     Returns:
       (xs [points], ys [points], values [points (y), points (x)]); NaN where the task cannot place a state at
@@ -73,17 +86,14 @@ def value_map(result, task, params, points: int = VALUE_MAP_POINTS, extent: floa
     gx, gy = np.meshgrid(axis, axis, indexing="xy")
     ps = jnp.asarray(np.stack([gx.ravel(), gy.ravel()], axis=1), jnp.float32)
     keys = jax.random.split(jax.random.PRNGKey(0), ps.shape[0])
-    nets, net_config = result.state.nets, result.config.network
+    values = _rest_values(layers, normalizer, params, ps, keys, task=task, net=net)
+    return axis, axis, np.asarray(values).reshape(points, points)
 
-    @jax.jit
-    def values(ps, keys):
-        states = jax.vmap(lambda p, k: task.rest_state_at(p, k, params))(ps, keys)
-        placed = jax.vmap(lambda x: task.position(x, params))(states)
-        v = jax.vmap(lambda x: networks.state_value(net_config, nets.critic, nets.normalizer, task, params, x))(states)
-        reached = jnp.linalg.norm(placed - ps, axis=1) <= 1e-3
-        return jnp.where(reached & jnp.isfinite(v), v, jnp.nan)
 
-    return axis, axis, np.asarray(values(ps, keys)).reshape(points, points)
+def value_map(result, task, params, points: int = VALUE_MAP_POINTS, extent: float = VALUE_MAP_EXTENT):
+    """The critic's V(rest_state_at(p)) on the grid of :func:`rest_map` (same returns)."""
+    nets = result.state.nets
+    return rest_map(task, params, result.config.network, nets.critic, nets.normalizer, points, extent)
 
 
 def plot_value_map(result, task, params, path: Path) -> Path:
@@ -100,6 +110,40 @@ def plot_value_map(result, task, params, path: Path) -> Path:
     ax.set_xlabel("x [m]")
     ax.set_ylabel("y [m]")
     ax.set_title(f"{result.task_id}: critic value at rest, t = 0\n{_run_label(result)}")
+    fig.tight_layout()
+    fig.savefig(path)
+    return path
+
+
+# ---- CACTO-BIC: the std-critic's variance map and the biased start states -------------------------------------
+
+
+def plot_variance_map(task, params, net, nets, pick, path: Path, points: int = 81, note: str = "") -> Path:
+    """The std-critic's predicted variance exp(s(x)) at rest over the x-y plane (log colour scale), with the
+    candidates of a biased draw (``sampling.BiasedSample``) as small grey dots and the selected start states
+    as red ones. It should light up along the boundaries between basins of attraction."""
+    from matplotlib.colors import LogNorm
+
+    xs, ys, s = rest_map(task, params, net, nets.std_critic, nets.normalizer, points=points)
+    variance = np.exp(np.clip(s, -60.0, 60.0))
+    fig = _figure(6.4, 5.4)
+    ax = fig.add_subplot(1, 1, 1)
+    finite = variance[np.isfinite(variance)]
+    norm = LogNorm(vmin=max(finite.min(), 1e-12), vmax=max(finite.max(), 1e-11)) if finite.size else None
+    mesh = ax.pcolormesh(xs, ys, variance, shading="auto", cmap="magma", norm=norm)
+    fig.colorbar(mesh, ax=ax, label="exp(s(x)): predicted squared TD error of the critic")
+    render.draw_navigation_field(ax, params.cost)
+    cand = np.asarray(jax.vmap(lambda x: task.position(x, params))(jnp.asarray(pick.candidates)))
+    sel = np.asarray(jax.vmap(lambda x: task.position(x, params))(jnp.asarray(pick.selected)))
+    ax.scatter(cand[:, 0], cand[:, 1], s=2, color="0.75", label=f"candidates ({len(cand)})")
+    ax.scatter(sel[:, 0], sel[:, 1], s=9, color="tab:red", label=f"selected ({len(sel)})")
+    ax.set_aspect("equal")
+    ax.set_xlim(xs[0], xs[-1])
+    ax.set_ylim(ys[0], ys[-1])
+    ax.set_xlabel("x [m]")
+    ax.set_ylabel("y [m]")
+    ax.legend(loc="lower left", fontsize=7)
+    ax.set_title(f"{task.id}: std-critic variance (state at rest, t = 0)\nand the biased start states {note}".strip())
     fig.tight_layout()
     fig.savefig(path)
     return path
@@ -239,4 +283,13 @@ def write_run_plots(
     return written
 
 
-__all__ = ["write_run_plots", "value_map", "eval_curves", "plot_value_map", "plot_trajectories", "plot_curves"]
+__all__ = [
+    "write_run_plots",
+    "value_map",
+    "rest_map",
+    "plot_variance_map",
+    "eval_curves",
+    "plot_value_map",
+    "plot_trajectories",
+    "plot_curves",
+]

@@ -1,14 +1,18 @@
 """The CACTO training loop: TO phase -> targets -> update phase, repeated until the update budget is spent.
 
-    result = cacto_algo.train("CactoPointMass-v0", CactoConfig.for_task("CactoPointMass-v0", "cacto-sl"), seed=0,
+    result = cacto_algo.train("CactoPointMass-v0", CactoConfig.for_task("CactoPointMass-v0", "cacto-bic"), seed=0,
                               run_dir="runs/pm")
 
 One iteration i (reference/algorithm.md, "The loop"):
-  1. TO phase: N start states from ``task.sample_initial_state``; warm starts from the actor's closed-loop
-     rollout (iteration 0: the naive warm start, zero controls); one ``solve_batch`` with the calibrated budget
-     ``ILQRConfig.for_task(id, warm_start="naive" | "actor")``; unsuccessful solves are dropped and counted.
+  1. TO phase: N start states from ``task.sample_initial_state`` in iteration 0, then N' = reduced_fraction * N
+     (CACTO-BIC: N / 4), uniform or biased by the std-critic (sampling.py); warm starts from the actor's
+     closed-loop rollout (iteration 0: the naive warm start, zero controls); one ``solve_batch`` with the
+     calibrated budget ``ILQRConfig.for_task(id, warm_start="naive" | "actor")``; unsuccessful solves are dropped
+     and counted (the budget, the share of solves that hit it and the success rate go to the metrics row).
   2. Targets: the TD(n) samples of every kept solution go to the replay buffer (buffer.py).
-  3. Update phase: K_i gradient steps (update.py), K_i from the increasing schedule, cut to the budget.
+  3. Update phase: K_i gradient steps (update.py), K_i from the increasing schedule, cut to the budget; then
+     (``std_critic``) as many std-critic steps on fresh batches. Biased runs draw, in each later TO phase, a
+     picture of the std-critic's variance map with the selected start states: ``run_dir/plots/bic/``.
   4. Evaluation (every ``eval_every`` iterations and at the end): TO warm-started by the actor on the evaluation
      set (the Hard Region grid for navigation tasks, else a fixed sample of start states), scored against the
      committed reference optimum, next to the naive / constant-push / side-push rows.
@@ -34,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cacto_algo import buffer as replay
-from cacto_algo import checkpoint, evaluate, networks, update
+from cacto_algo import checkpoint, evaluate, networks, sampling, update
 from cacto_algo.config import CactoConfig, ILQRConfig
 from cacto_algo.trajopt import solve_batch
 from cacto_envs.task import Params, Task
@@ -134,9 +138,20 @@ def evaluate_policy(
 
 
 def _to_phase(task, params, config, state: TrainState, iteration: int):
-    """Draw the start states, warm-start and solve them; returns (solution, keep mask, new key, warm start)."""
+    """Draw the start states, warm-start and solve them.
+
+    Returns:
+      (solution, keep mask, new key, warm start, budget config, BiasedSample or None).
+    """
     key, k_starts = jax.random.split(state.key)
-    x0s = jax.vmap(lambda k: task.sample_initial_state(k, params))(jax.random.split(k_starts, config.to_problems))
+    n = config.problems_at(iteration)
+    pick = None
+    if iteration > 0 and config.start_sampling == "biased":
+        scores = sampling.std_critic_scores(config.network, state.nets, task, params)
+        pick = sampling.biased_start_states(task, params, k_starts, n, config.oversampling, scores)
+        x0s = jnp.asarray(pick.selected)
+    else:
+        x0s = sampling.uniform_start_states(task, params, k_starts, n)
     if iteration == 0:
         warm, us_init = "naive", None
     else:
@@ -146,7 +161,35 @@ def _to_phase(task, params, config, state: TrainState, iteration: int):
     budget = warm if config.to_budget == "calibrated" else "naive"
     ilqr = ILQRConfig.for_task(task.id, warm_start=budget, compact=config.to_compaction)
     sol = solve_batch(task, x0s, us_init, params=params, config=ilqr)
-    return sol, np.asarray(sol.success), key, warm
+    return sol, np.asarray(sol.success), key, warm, ilqr, pick
+
+
+def _chunked(run, nets, buffer, key, params, config, task, total, on_chunk):
+    """``total`` steps of ``run`` (run_updates / run_std_updates) in chunks of ``config.chunk``; ``on_chunk(steps,
+    metrics)`` after each, returning True stops early. Returns (nets, steps done, step-weighted metric sums)."""
+    done, sums = 0, {}
+    while done < total:
+        steps = min(config.chunk, total - done)
+        key, k_chunk = jax.random.split(key)
+        nets, m = run(nets, buffer, k_chunk, params, config=config, task=task, steps=steps)
+        m = {k: float(v) for k, v in m.items()}
+        for k, v in m.items():
+            sums[k] = sums.get(k, 0.0) + v * steps
+        done += steps
+        if on_chunk(steps, m):
+            break
+    return nets, done, sums
+
+
+def _plot_selection(task, params, config, nets, pick, iteration: int, run_dir: Path) -> None:
+    """The std-critic's variance map with this iteration's selected start states (planar tasks only)."""
+    from cacto_algo import plots
+
+    if plots.is_planar(task):
+        out = run_dir / "plots" / "bic"
+        out.mkdir(parents=True, exist_ok=True)
+        path = out / f"iteration_{iteration:03d}.png"
+        plots.plot_variance_map(task, params, config.network, nets, pick, path, note=f"of TO phase {iteration}")
 
 
 def _json_safe(obj):
@@ -203,7 +246,7 @@ def train(
 
     Args:
       task_or_id: a Task or a registered id (third-party tasks included).
-      config: default ``CactoConfig.for_task(id, "cacto-sl")``.
+      config: default ``CactoConfig.for_task(id)`` (CACTO-BIC with the task's defaults).
       seed: the run's seed (networks, start states, batches: nothing else is random).
       run_dir: where config.json, provenance.json, metrics.jsonl, checkpoints/ and plots/ go (None: nothing is
         written, no checkpoints).
@@ -252,8 +295,10 @@ def train(
         while prog.updates < config.total_updates:
             i = prog.iteration
             t_iter = time.perf_counter()
-            sol, keep, key, warm = _to_phase(task, params, config, state, i)
+            sol, keep, key, warm, ilqr, pick = _to_phase(task, params, config, state, i)
             t_to = time.perf_counter() - t_iter
+            if pick is not None and run_dir is not None:
+                _plot_selection(task, params, config, state.nets, pick, i, run_dir)
             buf = replay.add_solutions(
                 state.buffer, task, params, sol.xs, sol.us, sol.value_grad, jnp.asarray(keep), n=config.td_n
             )
@@ -261,16 +306,10 @@ def train(
             # update phase
             k_i = min(config.updates_at(i), config.total_updates - prog.updates)
             key, k_upd = jax.random.split(state.key)
-            nets, done_steps, sums, stopped = state.nets, 0, {}, False
-            t_upd = time.perf_counter()
-            while done_steps < k_i:
-                steps = min(config.chunk, k_i - done_steps)
-                k_upd, k_chunk = jax.random.split(k_upd)
-                nets, m = update.run_updates(nets, state.buffer, k_chunk, params, config=config, task=task, steps=steps)
-                m = {k: float(v) for k, v in m.items()}
-                for k, v in m.items():
-                    sums[k] = sums.get(k, 0.0) + v * steps
-                done_steps += steps
+            stopped = False
+
+            def on_chunk(steps, m, i=i, keep=keep):
+                nonlocal stopped
                 bar.update(steps)
                 bar.set_postfix(
                     it=i,
@@ -280,11 +319,30 @@ def train(
                     refresh=False,
                 )
                 minutes = (time.perf_counter() - t_start) / 60.0
-                if config.max_minutes is not None and minutes >= config.max_minutes:
-                    stopped = True
-                    break
-            state = TrainState(nets=nets, buffer=state.buffer, key=key)
+                stopped = config.max_minutes is not None and minutes >= config.max_minutes
+                return stopped
+
+            t_upd = time.perf_counter()
+            nets, done_steps, sums = _chunked(
+                update.run_updates, state.nets, state.buffer, k_upd, params, config, task, k_i, on_chunk
+            )
             t_upd = time.perf_counter() - t_upd
+            t_std = time.perf_counter()
+            if config.std_critic and done_steps > 0:  # as many steps, fresh batches (its own key)
+                nets, _, std_sums = _chunked(
+                    update.run_std_updates,
+                    nets,
+                    state.buffer,
+                    jax.random.fold_in(k_upd, 1),
+                    params,
+                    config,
+                    task,
+                    done_steps,
+                    lambda steps, m: False,
+                )
+                sums.update(std_sums)
+            t_std = time.perf_counter() - t_std
+            state = TrainState(nets=nets, buffer=state.buffer, key=key)
             prog = checkpoint.Progress(
                 iteration=i + 1,
                 updates=prog.updates + done_steps,
@@ -300,12 +358,21 @@ def train(
                 "to_failed": prog.to_failed,
                 "to_success_rate": float(keep.mean()),
                 "to_warm_start": warm,
+                "to_batch": int(keep.size),
+                "to_start_sampling": "biased" if pick is not None else "uniform",
+                "to_max_iter": ilqr.max_iter,
+                "to_capped_rate": float(np.mean(~np.asarray(sol.converged))),
+                "to_mean_iterations": float(np.mean(np.asarray(sol.iterations))),
                 "to_mean_cost": float(np.mean(np.asarray(sol.cost)[keep])) if keep.any() else None,
                 "to_seconds": t_to,
                 "update_seconds": t_upd,
+                "std_seconds": t_std,
                 "buffer_size": int(state.buffer.size),
                 **{k: v / max(done_steps, 1) for k, v in sums.items()},
             }
+            if pick is not None:
+                row["bic_selected_log_variance"] = float(np.mean(pick.selected_log_variance))
+                row["bic_candidates_log_variance"] = float(np.mean(pick.log_variance[pick.feasible]))
             if (i + 1) % config.eval_every == 0 or last:
                 final_eval, _ = evaluate_policy(task, params, config, state.nets, evalset)
                 row["eval"] = final_eval

@@ -5,7 +5,9 @@ One gradient step (reference/algorithm.md, step 3), on one uniformly sampled bat
   2. actor step    (losses.actor_loss with the JUST-UPDATED critic, AdamW),
   3. target update V' <- V' + tau (V - V').
 ``run_updates`` scans ``steps`` of them inside one jit; the buffer is an argument, not a carry (it does not
-change during the phase), so it is never copied.
+change during the phase), so it is never copied. ``run_std_updates`` is the std-critic phase of CACTO-BIC
+(after the actor-critic phase, as many steps on fresh batches): AdamW steps of ``losses.std_critic_loss`` with
+the critic and the target critic held fixed.
 """
 
 from __future__ import annotations
@@ -26,7 +28,8 @@ from cacto_envs.task import Params, Task
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class Networks:
-    """The trained weights: critic V, target critic V', actor mu, their optimizer states, the input scale."""
+    """The trained weights: critic V, target critic V', actor mu, their optimizer states, the input scale, and
+    (``config.std_critic`` only; else None) the std-critic s and its optimizer state."""
 
     critic: list
     target_critic: list
@@ -34,6 +37,8 @@ class Networks:
     critic_opt: optax.OptState
     actor_opt: optax.OptState
     normalizer: networks.InputNormalizer
+    std_critic: list | None = None
+    std_opt: optax.OptState | None = None
 
 
 def optimizers(config: CactoConfig) -> tuple[optax.GradientTransformation, optax.GradientTransformation]:
@@ -43,6 +48,11 @@ def optimizers(config: CactoConfig) -> tuple[optax.GradientTransformation, optax
     return critic, actor
 
 
+def std_optimizer(config: CactoConfig) -> optax.GradientTransformation:
+    """The std-critic's AdamW."""
+    return optax.adamw(config.std_critic_lr, weight_decay=config.std_critic_weight_decay)
+
+
 def init_networks(key: jax.Array, config: CactoConfig, task: Task, params: Params) -> Networks:
     """Fresh weights (the target critic starts equal to the critic) and optimizer states."""
     k_critic, k_actor = jax.random.split(key)
@@ -50,6 +60,10 @@ def init_networks(key: jax.Array, config: CactoConfig, task: Task, params: Param
     critic = networks.critic_init(k_critic, config.network, obs_dim)
     actor = networks.actor_init(k_actor, config.network, obs_dim, task.control_dim)
     tx_critic, tx_actor = optimizers(config)
+    std_critic = std_opt = None
+    if config.std_critic:  # its own key (folded in), so the other networks' init does not depend on the flag
+        std_critic = networks.critic_init(jax.random.fold_in(key, 1), config.network, obs_dim)
+        std_opt = std_optimizer(config).init(std_critic)
     return Networks(
         critic=critic,
         target_critic=jax.tree_util.tree_map(jnp.copy, critic),
@@ -57,6 +71,8 @@ def init_networks(key: jax.Array, config: CactoConfig, task: Task, params: Param
         critic_opt=tx_critic.init(critic),
         actor_opt=tx_actor.init(actor),
         normalizer=networks.input_normalizer(task, params),
+        std_critic=std_critic,
+        std_opt=std_opt,
     )
 
 
@@ -87,15 +103,20 @@ def gradient_step(
 
     tau = config.target_rate
     target = jax.tree_util.tree_map(lambda t, c: t + tau * (c - t), nets.target_critic, critic)
-    new = Networks(
-        critic=critic,
-        target_critic=target,
-        actor=actor,
-        critic_opt=critic_opt,
-        actor_opt=actor_opt,
-        normalizer=nets.normalizer,
+    new = dataclasses.replace(
+        nets, critic=critic, target_critic=target, actor=actor, critic_opt=critic_opt, actor_opt=actor_opt
     )
     return new, {**c_metrics, **a_metrics}
+
+
+def std_step(nets: Networks, batch: replay.Batch, *, config: CactoConfig, task: Task, params: Params):
+    """One AdamW step of the std-critic (critic and target critic fixed)."""
+    loss_fn = functools.partial(losses.std_critic_loss, net=config.network, task=task, params=params)
+    (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(
+        nets.std_critic, nets.critic, nets.target_critic, nets.normalizer, batch
+    )
+    updates, std_opt = std_optimizer(config).update(grads, nets.std_opt, nets.std_critic)
+    return dataclasses.replace(nets, std_critic=optax.apply_updates(nets.std_critic, updates), std_opt=std_opt), metrics
 
 
 @functools.partial(jax.jit, static_argnames=("config", "task", "steps"), donate_argnames=("nets",))
@@ -120,4 +141,36 @@ def run_updates(
     return nets, jax.tree_util.tree_map(jnp.mean, metrics)
 
 
-__all__ = ["Networks", "optimizers", "init_networks", "gradient_step", "run_updates"]
+@functools.partial(jax.jit, static_argnames=("config", "task", "steps"), donate_argnames=("nets",))
+def run_std_updates(
+    nets: Networks,
+    buffer: replay.ReplayBuffer,
+    key: jax.Array,
+    params: Params,
+    *,
+    config: CactoConfig,
+    task: Task,
+    steps: int,
+) -> tuple[Networks, dict]:
+    """``steps`` std-critic steps (:func:`std_step`) as one ``lax.scan``, on batches drawn with ``key``."""
+    if nets.std_critic is None:
+        raise ValueError("these networks have no std-critic (config.std_critic is False)")
+
+    def body(carry, step_key):
+        batch = replay.sample(buffer, step_key, config.batch_size)
+        return std_step(carry, batch, config=config, task=task, params=params)
+
+    nets, metrics = jax.lax.scan(body, nets, jax.random.split(key, steps))
+    return nets, jax.tree_util.tree_map(jnp.mean, metrics)
+
+
+__all__ = [
+    "Networks",
+    "optimizers",
+    "std_optimizer",
+    "init_networks",
+    "gradient_step",
+    "std_step",
+    "run_updates",
+    "run_std_updates",
+]

@@ -98,7 +98,7 @@ def test_train_writes_the_run_and_prints_the_table(tiny_run):
     for name in ("config.json", "provenance.json", "metrics.jsonl", "eval.json", "plots/curves.png"):
         assert (out / name).is_file(), name
     assert checkpoint.list_checkpoints(out / "checkpoints")
-    assert "policy (cacto-sl)" in stdout and "naive" in stdout and "mean cost" in stdout
+    assert "policy (cacto-bic)" in stdout and "naive" in stdout and "mean cost" in stdout
     assert str(out / "plots") in stdout and str(out / "metrics.jsonl") in stdout
     doc = json.loads((out / "eval.json").read_text())
     assert doc["task"] == FAST_TASK and doc["progress"]["updates"] == 20
@@ -128,7 +128,7 @@ def test_eval_reevaluates_the_run(tiny_run, capsys):
     capsys.readouterr()
     assert cli.main(["eval", str(out), "--plots"]) == 0
     stdout = capsys.readouterr().out
-    assert "policy (cacto-sl)" in stdout and "naive" in stdout
+    assert "policy (cacto-bic)" in stdout and "naive" in stdout
     after = json.loads((out / "eval.json").read_text())
     # the same policy on the same start states: the same TO costs
     assert after["rows"]["policy"]["mean_cost"] == pytest.approx(before["rows"]["policy"]["mean_cost"], rel=1e-6)
@@ -224,9 +224,10 @@ def test_train_point_mass_prints_the_reference_rows(tmp_path, capsys):
     assert cli.main(["train", "CactoPointMass-v0", "--out", str(out), *TINY]) == 0
     stdout = capsys.readouterr().out
     assert "Hard Region grid" in stdout
-    for row in ("policy (cacto-sl)", "naive", "constant push", "side push", "best-basin R", "gap closed G"):
+    for row in ("policy (cacto-bic)", "naive", "constant push", "side push", "best-basin R", "gap closed G"):
         assert row in stdout, row
     for name in ("value_map.png", "trajectories.png", "curves.png"):
         assert (out / "plots" / name).is_file()
+    assert sorted((out / "plots" / "bic").glob("iteration_*.png")) and "variance maps" in stdout  # CACTO-BIC
     rows = json.loads((out / "eval.json").read_text())["rows"]
     assert set(rows) == {"policy", "naive", "constant push", "side push"}

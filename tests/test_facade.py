@@ -15,7 +15,7 @@ TINY = dict(to_problems=16, batch_size=64, buffer_size=4096, updates_schedule=(1
 
 @pytest.fixture(scope="module")
 def model():
-    return Cacto(TASK, algo="cacto-sl", seed=0, **TINY).learn(total_updates=20, progress=False)
+    return Cacto(TASK, algo="cacto-bic", seed=0, **TINY).learn(total_updates=20, progress=False)
 
 
 def test_package_exports():

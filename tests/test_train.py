@@ -15,15 +15,16 @@ import pytest
 
 import cacto_envs
 from cacto_algo import checkpoint, evaluate, training
-from cacto_algo.config import CactoConfig, NetworkConfig
+from cacto_algo.config import CactoConfig, ILQRConfig, NetworkConfig
 from tests.conftest import THIRD_PARTY_ID
 
 TASK_ID = "CactoPointMass-v0"
 NET = NetworkConfig(critic_widths=(16, 16), actor_widths=(16, 16))
-#: 2 iterations of 20 updates, both evaluated (so an interrupted run's rows are the straight run's rows)
+#: CACTO-BIC (the default algorithm): 2 iterations of 20 updates, both evaluated (so an interrupted run's rows
+#: are the straight run's rows); N = 16 uniform start states, then N' = 4 biased ones (of 40 candidates)
 CONFIG = CactoConfig.for_task(
     TASK_ID,
-    "cacto-sl",
+    "cacto-bic",
     total_updates=40,
     updates_schedule=(20,),
     batch_size=64,
@@ -36,7 +37,7 @@ CONFIG = CactoConfig.for_task(
 #: the same run with its budget cut after the first iteration
 CONFIG_FIRST = dataclasses.replace(CONFIG, total_updates=20)
 
-WALL_CLOCK = {"to_seconds", "update_seconds", "wall_seconds", "seconds"}
+WALL_CLOCK = {"to_seconds", "update_seconds", "std_seconds", "wall_seconds", "seconds"}
 
 
 def _json_rows(rows):
@@ -102,17 +103,28 @@ def test_tiny_run_end_to_end(run_a):
     run_dir = result.run_dir
     task = cacto_envs.make_task(TASK_ID)
     assert result.task_id == TASK_ID and result.seed == 0 and result.config == CONFIG
-    assert result.progress.iteration == 2 and result.progress.updates == 40 and result.progress.to_problems == 32
+    assert result.progress.iteration == 2 and result.progress.updates == 40 and result.progress.to_problems == 20
     assert [r["iteration"] for r in result.metrics] == [0, 1]
     assert [r["updates"] for r in result.metrics] == [20, 40]
     assert [r["to_warm_start"] for r in result.metrics] == ["naive", "actor"]
+    # CACTO-BIC: N uniform start states, then N' = N / 4 biased ones; the calibrated budgets (p99, then p50)
+    assert [r["to_batch"] for r in result.metrics] == [16, 4]
+    assert [r["to_start_sampling"] for r in result.metrics] == ["uniform", "biased"]
+    budgets = [ILQRConfig.for_task(TASK_ID, warm_start=w).max_iter for w in ("naive", "actor")]
+    assert [r["to_max_iter"] for r in result.metrics] == budgets
+    biased = result.metrics[1]
+    assert biased["bic_selected_log_variance"] >= biased["bic_candidates_log_variance"]
+    assert (run_dir / "plots" / "bic" / "iteration_001.png").is_file()
+    assert result.state.nets.std_critic is not None
     has_reference = evaluate.load_reference(TASK_ID) is not None
-    kept = 0
+    kept, solved = 0, 0
     for i, row in enumerate(result.metrics):
-        for key in ("critic_loss", "actor_loss", "value_error", "gradient_error", "to_mean_cost", "wall_seconds"):
+        keys = ("critic_loss", "actor_loss", "value_error", "gradient_error", "to_mean_cost", "wall_seconds")
+        for key in (*keys, "std_loss", "std_log_variance", "td_error_sq", "to_capped_rate"):
             assert isinstance(row[key], float) and math.isfinite(row[key]), (i, key, row[key])
-        assert row["to_problems"] == 16 * (i + 1) and 0 <= row["to_failed"] <= row["to_problems"]
-        kept += 16 - (row["to_failed"] - (result.metrics[i - 1]["to_failed"] if i else 0))
+        solved += row["to_batch"]
+        assert row["to_problems"] == solved and 0 <= row["to_failed"] <= row["to_problems"]
+        kept += row["to_batch"] - (row["to_failed"] - (result.metrics[i - 1]["to_failed"] if i else 0))
         assert row["buffer_size"] == min(CONFIG.buffer_size, kept * (task.horizon + 1))
         assert 0.0 <= row["to_success_rate"] <= 1.0
         ev = row["eval"]
@@ -207,6 +219,18 @@ def test_invalid_arguments_raise_value_error():
         NetworkConfig(critic_widths=(16, 0))
     with pytest.raises(ValueError, match="max_minutes"):
         CactoConfig(max_minutes=-1.0)
+    with pytest.raises(ValueError, match="reduced_fraction"):
+        CactoConfig(reduced_fraction=0.0)
+    with pytest.raises(ValueError, match="reduced_fraction"):
+        CactoConfig(reduced_fraction=1.5)
+    with pytest.raises(ValueError, match="start_sampling"):
+        CactoConfig(start_sampling="stratified")
+    with pytest.raises(ValueError, match="std_critic"):
+        CactoConfig(start_sampling="biased", std_critic=False)
+    with pytest.raises(ValueError, match="oversampling"):
+        CactoConfig(oversampling=0)
+    with pytest.raises(ValueError, match="std_critic_lr"):
+        CactoConfig(std_critic_lr=0.0)
     with pytest.raises(ValueError, match="seed"):
         training.train(TASK_ID, CONFIG, seed=-1, progress=False)
     with pytest.raises(ValueError, match="run_dir"):
@@ -240,6 +264,16 @@ def test_presets_and_per_task_table():
         assert cfg.updates_schedule == (1000, 4000, 7000, 10000, 13000, 15000) and cfg.target_rate == 1e-3
         assert cfg.gradient_weight == 1e3
     assert [sl.updates_at(i) for i in range(8)] == [1000, 4000, 7000, 10000, 13000, 15000, 15000, 15000]
+    # CACTO-BIC (the default): CACTO-SL's critic, the std-critic, N' = N / 4 biased of 10 N' candidates
+    bic = CactoConfig.for_task(TASK_ID)
+    assert bic == CactoConfig.for_task(TASK_ID, "cacto-bic") and bic.algo == "cacto-bic"
+    assert (bic.network.critic_activation, bic.critic_loss, bic.std_critic) == ("siren", "sobolev", True)
+    assert (bic.start_sampling, bic.oversampling, bic.reduced_fraction) == ("biased", 10, 0.25)
+    assert (bic.std_critic_lr, bic.std_critic_weight_decay) == (1e-3, 1e-1)
+    assert [bic.problems_at(i) for i in range(3)] == [300, 75, 75]
+    assert bic.total_updates == sl.total_updates and bic.updates_schedule == sl.updates_schedule
+    for cfg in (sl, plain):  # full uniform batches, no std-critic
+        assert (cfg.std_critic, cfg.start_sampling, cfg.problems_at(1)) == (False, "uniform", 300)
     assert CactoConfig.for_task("CactoSingleIntegrator-v0").td_n == 25
     car = CactoConfig.for_task("CactoDubinsCar-v0")
     assert (car.to_problems, car.total_updates, car.buffer_size, car.actor_weight_decay) == (500, 200_000, 2**16, 1e-2)

@@ -1,0 +1,59 @@
+"""What the training benchmarks share: a cell (one ``cacto_algo.train`` run) in a fresh process, stored once.
+
+A benchmark is a grid of cells (task, algo, seed, budget). Each cell runs in a fresh subprocess (it pays its own
+compilation, as a user's run does; in one process a later cell would reuse the programs an earlier one
+compiled) and stores its result as JSON in the benchmark's cell directory; a stored cell is never run again, so
+an interrupted benchmark resumes where it stopped. The curve of a cell is one row per evaluated iteration.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+REPO = Path(__file__).resolve().parent.parent
+
+
+def eval_curve(metrics: list) -> list[dict]:
+    """One row per evaluated iteration of a run's metrics: budgets spent so far and the policy's scores."""
+    rows = []
+    for m in metrics:
+        if "eval" not in m:
+            continue
+        p = m["eval"]["policy"]
+        rows.append(
+            {
+                "iteration": m["iteration"],
+                "updates": m["updates"],
+                "to_problems": m["to_problems"],
+                "wall_seconds": m["wall_seconds"],
+                "mean_cost": p["mean_cost"],
+                "best_basin_rate": p["best_basin_rate"],
+                "gap_closed": p["gap_closed"],
+                "policy_alone_cost": p.get("policy_alone_cost"),
+                "to_success_rate": m["to_success_rate"],
+                "to_batch": m.get("to_batch"),
+            }
+        )
+    return rows
+
+
+def write_json(path: Path, obj) -> None:
+    """Write JSON atomically (a temporary file, then a rename)."""
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp")
+    tmp.write_text(json.dumps(obj, indent=1, allow_nan=True))
+    os.replace(tmp, path)
+
+
+def run_isolated(path: Path, module: str, argv: list[str]) -> dict:
+    """The stored cell at ``path``, after running ``python -m module *argv`` (which writes it) if it is missing."""
+    if not path.is_file():
+        subprocess.run([sys.executable, "-m", module, *argv], check=True, cwd=REPO)
+    return json.loads(path.read_text())
+
+
+__all__ = ["eval_curve", "write_json", "run_isolated", "REPO"]
