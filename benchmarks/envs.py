@@ -21,7 +21,7 @@ import jax
 import numpy as np
 
 import cacto_envs  # noqa: F401  (registers the tasks)
-from benchmarks.provenance import provenance
+from cacto_algo.provenance import provenance
 
 RESULTS = Path(__file__).parent / "results"
 

@@ -22,9 +22,9 @@ import jax.numpy as jnp
 import numpy as np
 
 import cacto_envs
-from benchmarks.provenance import provenance
 from cacto_algo.config import ILQRConfig
 from cacto_algo.evaluate import hard_region_grid
+from cacto_algo.provenance import provenance
 from cacto_algo.trajopt import solve_batch
 from cacto_envs import functional
 

@@ -33,7 +33,7 @@ and scores (mean cost, R, G) of the reference rows; per family, its per-point be
 (how strong each family is alone); each held constant action scored as a provider on its own (the best single
 constant control; solved with the search cap); problem counts, capped solves and timings.
 
-Writes benchmarks/results/reference_optimum.json (merged per task: ``--tasks`` updates only those entries,
+Writes cacto_algo/data/reference_optimum.json (package data; merged per task: ``--tasks`` updates only those entries,
 atomically) and benchmarks/results/reference_optimum.png (per task: the grid coloured by J_best and by
 J_naive - J_best). By default every task runs in its own process (compiled programs of several tasks in one
 process exhaust LLVM's memory mappings, see benchmarks/trajopt.py).
@@ -55,13 +55,13 @@ import jax.numpy as jnp
 import numpy as np
 
 import cacto_envs
-from benchmarks.provenance import provenance
 from cacto_algo import evaluate
 from cacto_algo.config import ILQRConfig
+from cacto_algo.provenance import provenance
 from cacto_envs import functional
 
 RESULTS = Path(__file__).parent / "results"
-OUT_JSON = RESULTS / "reference_optimum.json"
+OUT_JSON = Path(__file__).resolve().parent.parent / "cacto_algo" / "data" / "reference_optimum.json"
 OUT_PNG = RESULTS / "reference_optimum.png"
 DEFAULT_TASKS = ("CactoPointMass-v0", "CactoSingleIntegrator-v0", "CactoDubinsCar-v0")
 

@@ -26,8 +26,8 @@ import jax
 import numpy as np
 
 from benchmarks import cells
-from benchmarks.provenance import provenance
 from cacto_algo.config import CactoConfig
+from cacto_algo.provenance import provenance
 from cacto_algo.training import train
 
 RESULTS = Path(__file__).parent / "results"

@@ -30,10 +30,10 @@ import jax.numpy as jnp
 import numpy as np
 
 import cacto_envs
-from benchmarks.provenance import provenance
 from cacto_algo import buffer as replay
 from cacto_algo import evaluate, networks, update
 from cacto_algo.config import CactoConfig, ILQRConfig
+from cacto_algo.provenance import provenance
 from cacto_algo.trajopt import solve_batch
 
 RESULTS = Path(__file__).parent / "results"

@@ -169,7 +169,7 @@ def print_table(result, rows: dict, kind: str, file=None) -> None:
     if r is None or not math.isfinite(r):
         why = "defined on the Hard Region grid of navigation tasks"
         if kind == "Hard Region grid":
-            why = "no reference optimum of this task in benchmarks/results/"
+            why = "no reference optimum of this task in cacto_algo/data/reference_optimum.json"
         print(f"  R and G: n/a ({why})", file=file)
     prog = result.progress
     print(

@@ -414,10 +414,9 @@ def score(result_or_costs: WarmStartResult | np.ndarray, reference: ReferenceOpt
 
 
 def reference_path() -> Path:
-    """benchmarks/results/reference_optimum.json of the checkout this package lives in."""
-    import cacto_algo
-
-    return Path(cacto_algo.__file__).resolve().parents[1] / "benchmarks" / "results" / "reference_optimum.json"
+    """cacto_algo/data/reference_optimum.json (package data: the installed CLI scores R and G with it), written by
+    ``python -m benchmarks.reference_optimum``."""
+    return Path(__file__).resolve().parent / "data" / "reference_optimum.json"
 
 
 def load_reference(task_id: str, path: Path | str | None = None) -> ReferenceOptimum | None:

@@ -280,7 +280,7 @@ def train(
             metrics = _read_metrics(run_dir / "metrics.jsonl", prog.iteration - 1)
         elif not resume and checkpoint.list_checkpoints(ckpt_dir):
             raise FileExistsError(f"{run_dir} already holds a run; pass resume=True (--resume) or another run_dir")
-        from benchmarks.provenance import provenance
+        from cacto_algo.provenance import provenance
 
         _write_json(run_dir / "config.json", {"task": task.id, "seed": seed, "config": config.to_dict()})
         _write_json(run_dir / "provenance.json", provenance())

@@ -179,7 +179,7 @@ def test_reference_warm_starts():
 def test_committed_reference_point_mass(tmp_path):
     task = cacto_envs.make_task("CactoPointMass-v0")
     ref = evaluate.load_reference(task.id)
-    assert ref is not None, "benchmarks/results/reference_optimum.json lacks CactoPointMass-v0"
+    assert ref is not None, "cacto_algo/data/reference_optimum.json lacks CactoPointMass-v0"
     grid = hard_region_grid(task)
     np.testing.assert_array_equal(ref.points, grid.points)
     assert set(evaluate.REFERENCE_ROWS) <= set(ref.rows)

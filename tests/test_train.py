@@ -336,5 +336,5 @@ def test_cacto_sl_beats_the_naive_warm_start_on_the_point_mass():
     policy, naive = result.final_eval["policy"], result.final_eval["naive"]
     assert policy["mean_cost"] < naive["mean_cost"], (policy, naive)
     if evaluate.load_reference(TASK_ID) is None:
-        pytest.fail("no committed reference optimum (benchmarks/results/reference_optimum.json): R is undefined")
+        pytest.fail("no committed reference optimum (cacto_algo/data/reference_optimum.json): R is undefined")
     assert policy["best_basin_rate"] > naive["best_basin_rate"], (policy, naive)

@@ -1,0 +1,170 @@
+"""The one interface every RL baseline offers the benchmark runner.
+
+    from baselines import registry
+    policy = registry.get("sb3-ppo").train("CactoPointMass-v0", seed=0, budget=Budget(env_steps=200_000),
+                                           callback=on_checkpoint)
+    actions = policy.act(observations)            # [B, obs_dim] -> [B, m], the env's action space [-1, 1]^m
+
+A baseline is a :class:`Baseline`: ``train(task_id, seed, budget, callback, run_dir=None) -> Policy``, over a real
+library implementation (Brax, Stable-Baselines3, TorchRL), with the hyperparameters of its data table (written
+into every result). Training stops at the first budget reached (env steps or wall seconds, both recorded).
+
+Checkpoints: ``budget.checkpoints`` times along training (evenly in env steps; the last one at the end), the
+baseline calls ``callback(Checkpoint, Policy)``; a callback returning True stops training. The time spent inside
+the callback (the runner's evaluation) is NOT counted in ``Checkpoint.wall_seconds``: it is training time only.
+When ``run_dir`` is given, each checkpoint's policy is saved there first (``policy_<env_steps>``), so a run can be
+inspected or re-evaluated later with :meth:`Policy.load`.
+
+A policy is deterministic (the mean action of a stochastic policy) and host-side: numpy in, numpy out.
+:func:`policy_warm_starts` rolls any such policy out through the task's own dynamics (the same semantics as
+``cacto_algo.evaluate.policy_warm_starts``, which needs a JAX policy) to give TO its warm starts.
+"""
+
+from __future__ import annotations
+
+import abc
+import dataclasses
+import functools
+import math
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cacto_envs import functional
+from cacto_envs.task import Params, Task
+
+
+@dataclasses.dataclass(frozen=True)
+class Budget:
+    """When training stops (the first one reached) and how often it checkpoints.
+
+    Attributes:
+      env_steps: environment transitions (summed over parallel envs); None: no step limit.
+      wall_seconds: training wall time (callbacks excluded); None: no time limit.
+      checkpoints: callbacks along training (>= 1), evenly spaced in env steps when ``env_steps`` is set, else
+        in wall time.
+    """
+
+    env_steps: int | None = None
+    wall_seconds: float | None = None
+    checkpoints: int = 10
+
+    def __post_init__(self):
+        if self.env_steps is None and self.wall_seconds is None:
+            raise ValueError("a Budget needs env_steps or wall_seconds (or both)")
+        if self.env_steps is not None and (not isinstance(self.env_steps, int) or self.env_steps < 1):
+            raise ValueError(f"env_steps must be a positive int, got {self.env_steps!r}")
+        if self.wall_seconds is not None and not (self.wall_seconds > 0 and math.isfinite(self.wall_seconds)):
+            raise ValueError(f"wall_seconds must be > 0, got {self.wall_seconds!r}")
+        if not isinstance(self.checkpoints, int) or self.checkpoints < 1:
+            raise ValueError(f"checkpoints must be a positive int, got {self.checkpoints!r}")
+
+    def checkpoint_steps(self) -> list[int] | None:
+        """The env-step counts at which to checkpoint (None when the budget is wall time only)."""
+        if self.env_steps is None:
+            return None
+        return [max(1, round(self.env_steps * (i + 1) / self.checkpoints)) for i in range(self.checkpoints)]
+
+
+@dataclasses.dataclass(frozen=True)
+class Checkpoint:
+    """Where training stands at a callback: transitions collected, gradient updates done, training wall time."""
+
+    env_steps: int
+    updates: int
+    wall_seconds: float
+    final: bool = False
+
+
+class Policy(abc.ABC):
+    """A trained, deterministic, host-side policy in the env's action space."""
+
+    #: e.g. "sb3", "torchrl", "brax"
+    framework: str = ""
+
+    @abc.abstractmethod
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Actions [B, m] in [-1, 1] for observations [B, obs_dim] (float32)."""
+
+    def __call__(self, obs) -> np.ndarray:
+        """One observation [obs_dim] -> [m], or a batch [B, obs_dim] -> [B, m]."""
+        obs = np.asarray(obs, np.float32)
+        if obs.ndim == 1:
+            return self.act(obs[None])[0]
+        return self.act(obs)
+
+    @abc.abstractmethod
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the policy under ``path`` (a directory or file the backend chooses); returns what was written."""
+
+    @classmethod
+    @abc.abstractmethod
+    def load(cls, path: str | os.PathLike, task_id: str) -> Policy:
+        """A policy written by :meth:`save`."""
+
+
+Callback = Callable[[Checkpoint, Policy], "bool | None"]
+
+
+class Baseline(abc.ABC):
+    """An RL algorithm of one library (see the module docstring)."""
+
+    #: the runner's name, e.g. "sb3-ppo"
+    name: str = ""
+    library: str = ""
+    algorithm: str = ""
+
+    @abc.abstractmethod
+    def hyperparameters(self, task_id: str) -> dict:
+        """The resolved hyperparameters for a task (the data table's row: library defaults, task overrides)."""
+
+    @abc.abstractmethod
+    def train(
+        self,
+        task_id: str,
+        seed: int,
+        budget: Budget,
+        callback: Callback | None = None,
+        run_dir: str | os.PathLike | None = None,
+    ) -> Policy:
+        """Train on ``task_id`` until the budget is spent; returns the final policy (see the module docstring)."""
+
+
+# ---- warm starts from a host policy ----------------------------------------------------------------------------
+
+
+@functools.partial(jax.jit, static_argnames=("task",))
+def _observe(task: Task, params: Params, xs: jax.Array) -> jax.Array:
+    return jax.vmap(lambda x: task.observation(x, params))(xs)
+
+
+@functools.partial(jax.jit, static_argnames=("task",))
+def _advance(task: Task, params: Params, xs: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
+    us = jax.vmap(lambda a: functional.action_to_control(task, params, a))(jnp.clip(actions, -1.0, 1.0))
+    return jax.vmap(lambda x, u: task.dynamics(x, u, params))(xs, us), us
+
+
+def policy_warm_starts(task: Task, policy: Policy | Callable, x0s, params: Params | None = None) -> np.ndarray:
+    """The physical controls [B, T, m] of a host policy's closed-loop rollout from each start state.
+
+    obs_k = task.observation(x_k), a_k = clip(policy(obs_k), -1, 1), u_k = action_to_control(a_k),
+    x_{k+1} = task.dynamics(x_k, u_k): the rollout of ``cacto_algo.evaluate.policy_warm_starts``, with the policy
+    called on the host once per step (T calls of a [B, obs_dim] batch).
+    """
+    params = task.default_params() if params is None else params
+    xs = jnp.asarray(x0s, jnp.float32)
+    act = policy.act if isinstance(policy, Policy) else policy
+    controls = []
+    for _ in range(task.horizon):
+        obs = np.asarray(_observe(task, params, xs), np.float32)
+        actions = np.asarray(act(obs), np.float32).reshape(obs.shape[0], task.control_dim)
+        xs, us = _advance(task, params, xs, jnp.asarray(actions))
+        controls.append(np.asarray(us))
+    return np.stack(controls, axis=1)
+
+
+__all__ = ["Budget", "Checkpoint", "Policy", "Callback", "Baseline", "policy_warm_starts"]

@@ -1,0 +1,320 @@
+"""The benchmark runner: one cell (task, algorithm, seed, budget) -> one JSON result; suites of cells, resumable.
+
+    python -m benchmarks.run --suite pointmass-paper --seeds 5 [--workers 1] [--ray-address auto]
+    python -m benchmarks.run --suite pointmass-paper --list          # the cells and which are done
+
+A cell trains one method under the suite's budget (``benchmarks.suites``) and evaluates it along training with the
+papers' protocol, on the task's evaluation set (``cacto_algo.training.evaluation_set``: the Hard Region grid of a
+navigation task, scored against the committed reference optimum; else a fixed sample of start states):
+  (a) the warm-start provider: TO (iLQR, the naive p99 budget, the same for every method) warm-started by the
+      policy's closed-loop rollout -> the mean TO cost, the best-basin rate R and the gap closed G;
+  (b) the standalone policy: the mean episode cost of the rollout alone (``policy_alone_cost``).
+Every curve row holds the training wall time (evaluations excluded) and the samples spent (env steps for RL, TO
+problems for CACTO) at that checkpoint. CACTO's ``max_minutes`` budget counts its own per-iteration evaluations,
+so a CACTO cell trains a little less than its nominal budget (the rows report training time without them).
+
+Cells are stored in ``benchmarks/results/runs/<suite>/<cell>.json`` (atomically: a temporary file, then a
+rename) with provenance (git commit and dirty flag, package versions, device, load) and the resolved config or
+hyperparameters. A stored cell is never run again; a killed cell left nothing in the results and restarts
+cleanly (its scratch directory under ``out/run/`` is wiped first; a CACTO cell resumes from its checkpoints, which
+is the same run bit for bit). Cells run in fresh subprocesses, ``--workers`` at once (default: one per 2 cores,
+so each cell has a core pair; wall-time budgets then compare like with like), or as Ray tasks on a cluster when
+``--ray-address`` is given (``pip install "cacto[ray]"``; the checkout is shipped as the working directory, results
+come back to this machine). Each cell prints a progress line at each checkpoint.
+"""
+
+from __future__ import annotations
+
+import argparse
+import concurrent.futures
+import dataclasses
+import json
+import os
+import shutil
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks import cells, suites
+from benchmarks.suites import CACTO_ALGOS, REFERENCE_ALGOS, CellBudget
+
+RESULTS = Path(__file__).resolve().parent / "results" / "runs"
+WORK = Path("out/run")
+
+
+@dataclasses.dataclass(frozen=True)
+class Cell:
+    """One unit of a benchmark."""
+
+    suite: str
+    task: str
+    algorithm: str
+    seed: int
+    budget: CellBudget
+    overrides: dict = dataclasses.field(default_factory=dict)
+
+    @property
+    def kind(self) -> str:
+        if self.algorithm in CACTO_ALGOS:
+            return "cacto"
+        if self.algorithm in REFERENCE_ALGOS:
+            return "reference"
+        return "baseline"
+
+    @property
+    def name(self) -> str:
+        algo = self.algorithm.replace(" ", "-")
+        if self.kind == "reference":
+            return f"{self.task}__{algo}"
+        return f"{self.task}__{algo}__s{self.seed}__{self.budget.minutes:g}min"
+
+    def to_json(self) -> str:
+        return json.dumps({**dataclasses.asdict(self), "budget": dataclasses.asdict(self.budget)})
+
+    @classmethod
+    def from_json(cls, text: str) -> Cell:
+        d = json.loads(text)
+        d["budget"] = CellBudget(**d["budget"])
+        return cls(**d)
+
+
+def cells_of(suite: suites.Suite, seeds: int | None = None) -> list[Cell]:
+    """The suite's cells, seeds outermost (so a partial run covers every algorithm); one cell per reference row."""
+    import cacto_envs
+
+    seeds = suite.seeds if seeds is None else seeds
+    out = []
+    for seed in range(seeds):
+        for task_id in suite.tasks:
+            navigation = bool(getattr(cacto_envs.make_task(task_id), "navigation", False))
+            for algo in suite.algorithms:
+                if algo in REFERENCE_ALGOS and (seed > 0 or (algo != "naive" and not navigation)):
+                    continue
+                over = suite.overrides.get(algo, {})
+                out.append(Cell(suite.name, task_id, algo, seed, suite.budget(algo), over))
+    return out
+
+
+# ---- evaluation ---------------------------------------------------------------------------------------------------
+
+
+def _row(scores, result, wall_seconds: float, samples: int, **extra) -> dict:
+    return {
+        "wall_seconds": wall_seconds,
+        "samples": samples,
+        **dataclasses.asdict(scores),
+        "policy_alone_cost": float(np.mean(result.warm_start_cost)),
+        **extra,
+    }
+
+
+def evaluate_policy(task, params, evalset, policy):
+    """(scores, WarmStartResult) of a baseline's policy: TO from its rollouts on the evaluation set."""
+    from baselines import api
+    from cacto_algo import evaluate
+
+    ilqr = dataclasses.replace(evaluate.default_config(task), compact=False)  # as cacto_algo.training evaluates
+    jax_policy = getattr(policy, "jax_policy", None)
+    if jax_policy is not None:  # a JAX policy: the jitted rollout
+        result = evaluate.warmstart_costs(task, jax_policy(), evalset.x0s, params, config=ilqr)
+    else:
+        us = api.policy_warm_starts(task, policy, evalset.x0s, params)
+        result = evaluate.solve_from_warm_starts(task, evalset.x0s, us, params, ilqr)
+    return evaluate.score(result, evalset.reference), result
+
+
+# ---- the three kinds of cell ----------------------------------------------------------------------------------------
+
+
+def _progress(cell: Cell, row: dict) -> None:
+    r, g = row.get("best_basin_rate"), row.get("gap_closed")
+    rg = "" if r is None or not np.isfinite(r) else f", R {r:.2f}, G {g:.2f}"
+    print(
+        f"[{cell.name}] {row['wall_seconds']:.0f}/{cell.budget.minutes * 60:.0f} s, {row['samples']} samples: "
+        f"TO cost {row['mean_cost']:.2f}, alone {row['policy_alone_cost']:.2f}{rg}",
+        flush=True,
+    )
+
+
+def _run_reference(cell: Cell, task, params, evalset) -> tuple[list, dict]:
+    from cacto_algo import evaluate
+
+    ilqr = dataclasses.replace(evaluate.default_config(task), compact=False)
+    us = None
+    if cell.algorithm != "naive":
+        grid = evaluate.hard_region_grid(task, params)
+        us = evaluate.reference_warm_starts(task, grid, params)[cell.algorithm]
+    result = evaluate.solve_from_warm_starts(task, evalset.x0s, us, params, ilqr)
+    return [_row(evaluate.score(result, evalset.reference), result, 0.0, 0)], {}
+
+
+def _run_cacto(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dict]:
+    from cacto_algo.config import CactoConfig
+    from cacto_algo.training import train
+
+    overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in cell.overrides.items()}
+    config = CactoConfig.for_task(cell.task, cell.algorithm, max_minutes=cell.budget.minutes, **overrides)
+    result = train(cell.task, config, seed=cell.seed, run_dir=work, resume=True, progress=False)
+    rows, eval_seconds = [], 0.0
+    for m in result.metrics:
+        if "eval" not in m:
+            continue
+        pol = m["eval"]["policy"]
+        eval_seconds += pol.get("seconds") or 0.0
+        row = {
+            "wall_seconds": m["wall_seconds"] - eval_seconds,
+            "samples": m["to_problems"],
+            **{k: pol[k] for k in ("mean_cost", "best_basin_rate", "gap_closed", "success_rate", "n")},
+            "policy_alone_cost": pol["policy_alone_cost"],
+            "updates": m["updates"],
+        }
+        rows.append({k: (np.nan if v is None else v) for k, v in row.items()})
+        _progress(cell, rows[-1])
+    return rows, config.to_dict()
+
+
+def _run_baseline(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dict]:
+    from baselines import registry
+    from baselines.api import Budget
+
+    baseline = registry.get(cell.algorithm)
+    rows = []
+
+    def on_checkpoint(ckpt, policy):
+        scores, result = evaluate_policy(task, params, evalset, policy)
+        rows.append(_row(scores, result, ckpt.wall_seconds, ckpt.env_steps, updates=ckpt.updates, final=ckpt.final))
+        _progress(cell, rows[-1])
+
+    budget = Budget(
+        env_steps=cell.budget.env_steps, wall_seconds=cell.budget.minutes * 60.0, checkpoints=cell.budget.checkpoints
+    )
+    baseline.train(cell.task, cell.seed, budget, callback=on_checkpoint, run_dir=work)
+    return rows, baseline.hyperparameters(cell.task)
+
+
+def run_cell(cell: Cell, work_root: Path = WORK) -> dict:
+    """Run one cell in this process and return its result (nothing is written to the results)."""
+    import cacto_envs
+    from cacto_algo import training
+    from cacto_algo.provenance import provenance
+
+    task = cacto_envs.make_task(cell.task)
+    params = task.default_params()
+    evalset = training.evaluation_set(task, params)
+    work = work_root / cell.suite / cell.name
+    if cell.kind != "cacto" and work.exists():  # a killed baseline restarts from scratch
+        shutil.rmtree(work)
+    work.mkdir(parents=True, exist_ok=True)
+    start = time.perf_counter()
+    if cell.kind == "reference":
+        curve, config = _run_reference(cell, task, params, evalset)
+    elif cell.kind == "cacto":
+        curve, config = _run_cacto(cell, task, params, evalset, work)
+    else:
+        curve, config = _run_baseline(cell, task, params, evalset, work)
+    return {
+        "cell": cell.name,
+        "suite": cell.suite,
+        "task": cell.task,
+        "algorithm": cell.algorithm,
+        "kind": cell.kind,
+        "seed": cell.seed,
+        "budget": dataclasses.asdict(cell.budget),
+        "evaluation_set": evalset.kind,
+        "sample_unit": {"cacto": "TO problems", "baseline": "env steps", "reference": "none"}[cell.kind],
+        "config": config,
+        "curve": curve,
+        "final": curve[-1] if curve else None,
+        "seconds_total": time.perf_counter() - start,
+        "provenance": {**provenance(), "load_average_end": os.getloadavg()},
+    }
+
+
+def result_path(cell: Cell, results: Path = RESULTS) -> Path:
+    return results / cell.suite / f"{cell.name}.json"
+
+
+def _run_local(cell: Cell, results: Path, in_process: bool) -> dict:
+    path = result_path(cell, results)
+    if path.is_file():
+        return json.loads(path.read_text())
+    if in_process:
+        out = run_cell(cell)
+        cells.write_json(path, out)
+        return out
+    return cells.run_isolated(path, "benchmarks.run", ["--cell", cell.to_json(), "--results", str(results)])
+
+
+def _ray_cell(text: str) -> dict:
+    """A Ray task: one cell on a worker (its scratch directory on the worker), the result returned to the driver."""
+    return run_cell(Cell.from_json(text))
+
+
+def _run_ray(todo: list[Cell], results: Path, address: str, cpus_per_cell: float) -> None:
+    try:
+        import ray
+    except ImportError:
+        raise SystemExit('--ray-address needs Ray: pip install "cacto[ray]"') from None
+    ray.init(
+        address=None if address == "local" else address,
+        runtime_env={"working_dir": str(cells.REPO), "excludes": [".venv", "out", "runs", ".git"]},
+    )
+    remote = ray.remote(num_cpus=cpus_per_cell)(_ray_cell)
+    pending = {remote.remote(c.to_json()): c for c in todo}
+    while pending:
+        done, _ = ray.wait(list(pending), num_returns=1)
+        cell = pending.pop(done[0])
+        cells.write_json(result_path(cell, results), ray.get(done[0]))  # written here, on the driver
+        print(f"done {cell.name} ({len(pending)} left)", flush=True)
+
+
+def main(
+    suite_name: str,
+    seeds: int | None = None,
+    workers: int | None = None,
+    ray_address: str | None = None,
+    results: Path = RESULTS,
+    in_process: bool = False,
+    cpus_per_cell: float = 2.0,
+) -> list[dict]:
+    """Run every missing cell of a suite; returns every cell's result (stored ones included)."""
+    suite = suites.get(suite_name)
+    all_cells = cells_of(suite, seeds)
+    todo = [c for c in all_cells if not result_path(c, results).is_file()]
+    print(f"{suite.name}: {len(all_cells)} cells, {len(all_cells) - len(todo)} done, {len(todo)} to run", flush=True)
+    if ray_address:
+        _run_ray(todo, results, ray_address, cpus_per_cell)
+    else:
+        workers = workers or max(1, (os.cpu_count() or 2) // 2)
+        if in_process:
+            workers = 1
+        with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
+            futures = {pool.submit(_run_local, c, results, in_process): c for c in todo}
+            for i, future in enumerate(concurrent.futures.as_completed(futures)):
+                future.result()
+                print(f"done {futures[future].name} ({i + 1}/{len(todo)})", flush=True)
+    return [json.loads(result_path(c, results).read_text()) for c in all_cells]
+
+
+if __name__ == "__main__":
+    p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    p.add_argument("--suite", default="pointmass-paper", choices=list(suites.SUITES))
+    p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default: the suite's)")
+    p.add_argument("--workers", type=int, default=None, help="cells at once (default: one per 2 cores)")
+    p.add_argument("--ray-address", default=None, help="run the cells as Ray tasks ('auto', an address, or 'local')")
+    p.add_argument("--cpus-per-cell", type=float, default=2.0, help="Ray: CPUs reserved per cell")
+    p.add_argument("--results", type=Path, default=RESULTS)
+    p.add_argument("--list", action="store_true", help="list the cells and whether each is done")
+    p.add_argument("--cell", help=argparse.SUPPRESS)  # internal: run one cell (JSON) in this process and store it
+    a = p.parse_args()
+    if a.cell:
+        cell = Cell.from_json(a.cell)
+        cells.write_json(result_path(cell, a.results), run_cell(cell))
+        sys.exit(0)
+    if a.list:
+        for c in cells_of(suites.get(a.suite), a.seeds):
+            print(("done  " if result_path(c, a.results).is_file() else "todo  ") + c.name)
+        sys.exit(0)
+    main(a.suite, a.seeds, a.workers, a.ray_address, a.results, cpus_per_cell=a.cpus_per_cell)

@@ -1,0 +1,117 @@
+"""Benchmark suites as data: which (task, algorithm) cells, with which budget, how many seeds.
+
+    python -m benchmarks.run --suite pointmass-paper --seeds 5
+
+An algorithm is a CACTO configuration ("cacto-bic", "cacto-sl", "cacto"), a baseline of ``baselines.registry``
+("brax-ppo", "sb3-sac", ...) or a reference row that needs no training ("naive" on any task, "constant push"
+and "side push" on navigation tasks; one cell each, the seed is ignored). Budgets are wall time of TRAINING
+(the runner's evaluations excluded for the baselines; CACTO's TO phases count, they are its data collection;
+CACTO's own per-iteration evaluation counts against its budget but not in the reported training time) and, for
+the baselines, an optional cap on env steps. Both the wall time and the samples (env steps for RL, TO problems
+for CACTO) are recorded at every checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+CACTO_ALGOS = ("cacto-bic", "cacto-sl", "cacto")
+REFERENCE_ALGOS = ("naive", "constant push", "side push")
+
+
+@dataclasses.dataclass(frozen=True)
+class CellBudget:
+    """What one cell may spend.
+
+    Attributes:
+      minutes: training wall time.
+      env_steps: baselines only: a cap on env steps (None: the wall time alone).
+      checkpoints: baselines only: evaluations along training (CACTO evaluates after every iteration).
+    """
+
+    minutes: float
+    env_steps: int | None = None
+    checkpoints: int = 10
+
+    def __post_init__(self):
+        if not self.minutes > 0:
+            raise ValueError(f"minutes must be > 0, got {self.minutes}")
+        if self.env_steps is not None and self.env_steps < 1:
+            raise ValueError(f"env_steps must be >= 1, got {self.env_steps}")
+        if self.checkpoints < 1:
+            raise ValueError(f"checkpoints must be >= 1, got {self.checkpoints}")
+
+    def label(self) -> str:
+        steps = f", <= {self.env_steps} env steps" if self.env_steps else ""
+        return f"{self.minutes:g} min{steps}"
+
+
+@dataclasses.dataclass(frozen=True)
+class Suite:
+    """A set of cells: every algorithm on every task, ``seeds`` seeds each, at the algorithm's budget."""
+
+    name: str
+    tasks: tuple[str, ...]
+    algorithms: tuple[str, ...]
+    budgets: dict  # algorithm -> CellBudget; "*" is the default
+    seeds: int = 5
+    description: str = ""
+    #: algorithm -> CactoConfig overrides (CACTO configurations only; the baselines take their data tables as is)
+    overrides: dict = dataclasses.field(default_factory=dict)
+
+    def budget(self, algorithm: str) -> CellBudget:
+        return self.budgets.get(algorithm, self.budgets["*"])
+
+    def __hash__(self):
+        return hash(self.name)
+
+
+_ALL_RL = ("brax-ppo", "brax-sac", "sb3-ppo", "sb3-sac", "torchrl-ppo", "torchrl-sac")
+
+SUITES: dict[str, Suite] = {
+    s.name: s
+    for s in (
+        Suite(
+            name="pointmass-paper",
+            tasks=("CactoPointMass-v0",),
+            algorithms=(*CACTO_ALGOS, *_ALL_RL, *REFERENCE_ALGOS),
+            budgets={"*": CellBudget(minutes=8.0, checkpoints=8)},
+            description="CACTO-BIC Fig. 6 / CACTO-SL Fig. 10: every method as the warm-start provider of TO on the "
+            "point mass's Hard Region grid, 8 minutes of training each on this machine",
+        ),
+        Suite(
+            name="reacher-standalone",
+            tasks=("CactoReacher-v0",),
+            algorithms=("cacto-bic", "brax-ppo", "sb3-ppo", "torchrl-ppo"),
+            budgets={"*": CellBudget(minutes=8.0, checkpoints=8)},
+            description="CACTO-BIC Fig. 7: the policy alone (no TO) on the Reacher's evaluation set",
+        ),
+        Suite(
+            name="smoke",
+            tasks=("CactoToy1D-v0",),
+            algorithms=("naive", "cacto-bic", "sb3-ppo"),
+            budgets={"*": CellBudget(minutes=0.5, env_steps=400, checkpoints=2)},
+            seeds=1,
+            description="a seconds-long end-to-end run of the runner (tests)",
+            overrides={
+                "cacto-bic": {
+                    "to_problems": 16,
+                    "total_updates": 20,
+                    "updates_schedule": (10,),
+                    "batch_size": 64,
+                    "buffer_size": 4096,
+                    "chunk": 10,
+                }
+            },
+        ),
+    )
+}
+
+
+def get(name: str) -> Suite:
+    if name not in SUITES:
+        raise KeyError(f"unknown suite {name!r}; choose one of {', '.join(SUITES)}")
+    return SUITES[name]
+
+
+__all__ = ["CellBudget", "Suite", "SUITES", "CACTO_ALGOS", "REFERENCE_ALGOS", "get"]
