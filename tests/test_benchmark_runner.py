@@ -15,11 +15,27 @@ def _cell_rows(cell):
     return cell["curve"]
 
 
+@pytest.mark.slow
 def test_smoke_suite_end_to_end_then_resumes_without_rerunning(tmp_path, monkeypatch):
+    """The smoke suite (a reference row, a tiny CACTO-BIC run, a tiny SB3 PPO run) in this process, ~40 s."""
+    _check_suite_run(tmp_path, monkeypatch, "smoke", ["naive", "cacto-bic", "sb3-ppo"])
+
+
+def test_a_reference_row_and_a_baseline_end_to_end_then_resume(tmp_path, monkeypatch):
+    """The smoke suite without its CACTO cell (the CACTO path of the runner: the slow test above)."""
+    smoke = suites.get("smoke")
+    light = suites.Suite(
+        name="test-light", tasks=smoke.tasks, algorithms=("naive", "sb3-ppo"), budgets=smoke.budgets, seeds=1
+    )
+    monkeypatch.setitem(suites.SUITES, light.name, light)
+    _check_suite_run(tmp_path, monkeypatch, "test-light", ["naive", "sb3-ppo"])
+
+
+def _check_suite_run(tmp_path, monkeypatch, suite, algorithms):
     monkeypatch.setattr(run, "WORK", tmp_path / "work")
     results = tmp_path / "results"
-    out = run.main("smoke", results=results, in_process=True)
-    assert [c["algorithm"] for c in out] == ["naive", "cacto-bic", "sb3-ppo"]
+    out = run.main(suite, results=results, in_process=True)
+    assert [c["algorithm"] for c in out] == algorithms
     by_algo = {c["algorithm"]: c for c in out}
     for cell in out:
         assert run.result_path(run.Cell.from_json(json.dumps(_spec(cell))), results).is_file()
@@ -30,9 +46,10 @@ def test_smoke_suite_end_to_end_then_resumes_without_rerunning(tmp_path, monkeyp
             assert row["n"] == 64 and row["wall_seconds"] >= 0
     # the kinds of cell: a reference row (no training), CACTO (TO problems as samples), RL (env steps)
     assert by_algo["naive"]["kind"] == "reference" and len(by_algo["naive"]["curve"]) == 1
-    cacto = by_algo["cacto-bic"]
-    assert cacto["sample_unit"] == "TO problems" and cacto["config"]["algo"] == "cacto-bic"
-    assert [r["samples"] for r in cacto["curve"]] == [16, 20]  # N, then N' = N / 4
+    if "cacto-bic" in by_algo:
+        cacto = by_algo["cacto-bic"]
+        assert cacto["sample_unit"] == "TO problems" and cacto["config"]["algo"] == "cacto-bic"
+        assert [r["samples"] for r in cacto["curve"]] == [16, 20]  # N, then N' = N / 4
     sb3 = by_algo["sb3-ppo"]
     assert sb3["sample_unit"] == "env steps" and json.dumps(sb3["config"])
     steps = [r["samples"] for r in sb3["curve"]]
@@ -41,7 +58,7 @@ def test_smoke_suite_end_to_end_then_resumes_without_rerunning(tmp_path, monkeyp
     assert walls == sorted(walls)
     # resumed: nothing runs again
     monkeypatch.setattr(run, "run_cell", lambda *a, **k: pytest.fail("a finished cell ran again"))
-    again = run.main("smoke", results=results, in_process=True)
+    again = run.main(suite, results=results, in_process=True)
     assert again == out
 
 
@@ -56,7 +73,9 @@ def _spec(cell):
     }
 
 
+@pytest.mark.slow
 def test_a_cell_runs_in_a_fresh_process(tmp_path, monkeypatch):
+    """The default path of ``main``: each cell in a subprocess (~20 s idle: the child's imports and compilation)."""
     monkeypatch.setattr(run, "WORK", tmp_path / "work")
     suite = suites.Suite(
         name="test-naive", tasks=("CactoToy1D-v0",), algorithms=("naive",), budgets={"*": suites.CellBudget(1.0)}

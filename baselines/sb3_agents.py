@@ -1,0 +1,550 @@
+"""Stable-Baselines3 PPO and SAC as :class:`baselines.api.Baseline`s: ``SB3PPO`` ("sb3-ppo"), ``SB3SAC`` ("sb3-sac").
+
+What is built: SB3's own :class:`stable_baselines3.PPO` and :class:`stable_baselines3.SAC` (``MlpPolicy``), trained
+on our Gymnasium env (``gym.make(task_id)``, e.g. ``CactoPointMass-v0``) vectorized the way SB3 users do it,
+``make_vec_env(task_id, n_envs, seed, vec_env_cls=DummyVecEnv)`` (each sub-env in SB3's ``Monitor``), wrapped in
+SB3's ``VecNormalize`` where the table says so. Nothing of the algorithms is re-implemented here: this module
+resolves the hyperparameters, enforces the :class:`~baselines.api.Budget` with an SB3 ``BaseCallback``, and wraps
+the trained model as a deterministic host-side :class:`SB3Policy`.
+
+Hyperparameters (:data:`HYPERPARAMS`, resolved by ``hyperparameters(task_id)`` and written into every result):
+
+- PPO: SB3 2.9.2's defaults (``PPO.__init__``, ``ActorCriticPolicy``: lr 3e-4, batch 64, 10 epochs, GAE 0.95,
+  clip 0.2, pi/vf nets [64, 64] tanh), run the rl-zoo way for continuous control: 8 envs x ``n_steps`` 256 (a
+  rollout of 2048 transitions, SB3's default rollout size) and ``VecNormalize`` of observations and rewards
+  (rl-zoo's ``normalize: true``, set on every continuous-control PPO row of its ``hyperparams/ppo.yml``:
+  BipedalWalker-v3, the PyBullet and MuJoCo rows). Normalizing matters here: the observations are raw states
+  (positions up to 15 m, the time up to 10 s) that would saturate tanh layers, and episode returns reach the
+  hundreds.
+- SAC: SB3 2.9.2's defaults (``SAC.__init__``, ``SACPolicy``: lr 3e-4, buffer 1e6, batch 256, tau 0.005, one
+  gradient step per env step, entropy coefficient "auto", nets [256, 256] ReLU) with rl-zoo's MuJoCo row
+  (``hyperparams/sac.yml``: the defaults plus ``learning_starts`` 10000), one env, no normalization (as rl-zoo's
+  SAC rows). CactoToy1D-v0 takes rl-zoo's Pendulum-v1 SAC row instead (lr 1e-3, SB3's ``learning_starts`` 100):
+  a comparably small task.
+- gamma: the tasks' objective is the UNdiscounted sum of rewards over a fixed horizon T (100-250 steps) that ends
+  in a true termination, with the time t in the observation, so gamma = 1 would be unbiased but gives
+  high-variance value targets that scale with T. Each task's row sets gamma = 1 - 1/T (an effective horizon of
+  exactly one episode; the last step keeps weight gamma^T ~ e^-1): 0.99 for T = 100 (SB3's default),
+  0.995 for T = 200 (CactoPointMass-v0, CactoDubinsCar-v0), 0.996 for T = 250 (CactoReacher-v0). A task without
+  a row (e.g. a third-party one) gets SB3's 0.99.
+- Both: ``device`` "cpu" (these MLPs are faster on CPU than on a GPU) and one torch thread while training
+  (``torch_num_threads``; the machines are shared, and SB3 runs 6-10x slower with more threads on 2 cores).
+
+Budget and checkpoints: ``Budget.env_steps`` counts transitions over all envs (SB3's ``num_timesteps``); steps
+advance by ``n_envs`` per vector step, so training stops at the first multiple of ``n_envs`` >= ``env_steps``.
+The wall-time budget and the checkpoints are checked after every vector step (PPO's update phase, between
+rollouts, is not interrupted). ``Checkpoint.updates`` counts gradient steps (optimizer steps of PPO's
+actor-critic, of SAC's critics). ``Checkpoint.wall_seconds`` is training time: from the start of ``train`` (env
+construction and the env's JIT compilation included) minus the time spent at checkpoints (taking the snapshot,
+saving it to ``run_dir``, the user's callback).
+
+Policies: the policy given to a callback (and returned by ``train``) is a snapshot of the model at that moment
+(an SB3 save/load round trip in memory, plus a copy of the ``VecNormalize`` statistics), so later training does
+not change it. :meth:`SB3Policy.save` writes a directory with ``model.zip`` (a normal SB3 zip:
+``PPO.load(dir / "model.zip")``), ``vecnormalize.pkl`` when observations are normalized (SB3's
+``VecNormalize.save``; ``VecNormalize.load(path, venv)`` reads it) and ``policy.json`` (algorithm, task id).
+"""
+
+from __future__ import annotations
+
+import copy
+import io
+import json
+import numbers
+import os
+import pickle
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import stable_baselines3
+import torch
+import torch._dynamo  # noqa: F401  (torch's optimizers import it on first use: seconds, paid here, not in training)
+from stable_baselines3 import PPO, SAC
+from stable_baselines3.common.base_class import BaseAlgorithm
+from stable_baselines3.common.callbacks import BaseCallback
+from stable_baselines3.common.env_util import make_vec_env
+from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+
+import cacto_envs
+from baselines.api import Baseline, Budget, Callback, Checkpoint, Policy
+
+# ---- the hyperparameter table ------------------------------------------------------------------------------------
+
+#: SB3's normalization wrapper as rl-zoo's ``normalize: true`` builds it (VecNormalize's defaults; its gamma is the
+#: algorithm's, as rl-zoo passes it).
+_VEC_NORMALIZE = {"norm_obs": True, "norm_reward": True, "clip_obs": 10.0, "clip_reward": 10.0}
+
+#: algorithm -> {"defaults": the row every task starts from, "tasks": {task_id: overrides}}. Keys are SB3 constructor
+#: arguments, except: ``n_envs`` (DummyVecEnv sub-envs), ``normalize`` (VecNormalize kwargs, or None for none),
+#: ``policy_kwargs.activation_fn`` (a name: "tanh", "relu", "elu"), ``torch_num_threads`` (torch threads while
+#: training). Everything is JSON-serializable.
+HYPERPARAMS: dict[str, dict[str, Any]] = {
+    "ppo": {
+        "defaults": {
+            "policy": "MlpPolicy",
+            # SB3 2.9.2 PPO.__init__ defaults
+            "learning_rate": 3e-4,
+            "batch_size": 64,
+            "n_epochs": 10,
+            "gamma": 0.99,
+            "gae_lambda": 0.95,
+            "clip_range": 0.2,
+            "clip_range_vf": None,
+            "normalize_advantage": True,
+            "ent_coef": 0.0,
+            "vf_coef": 0.5,
+            "max_grad_norm": 0.5,
+            "use_sde": False,
+            "target_kl": None,
+            # SB3 2.9.2 ActorCriticPolicy defaults for a flat Box observation
+            "policy_kwargs": {
+                "net_arch": {"pi": [64, 64], "vf": [64, 64]},
+                "activation_fn": "tanh",
+                "log_std_init": 0.0,
+                "ortho_init": True,
+            },
+            # rl-zoo style for continuous control (hyperparams/ppo.yml runs 8-16 envs, e.g. ReacherBulletEnv-v0 8):
+            # 8 envs x 256 steps = 2048 transitions per rollout, SB3's default rollout (1 env x n_steps 2048)
+            "n_envs": 8,
+            "n_steps": 256,
+            # rl-zoo `normalize: true` (every continuous-control PPO row of hyperparams/ppo.yml)
+            "normalize": dict(_VEC_NORMALIZE),
+            # ours: small MLPs run faster on CPU; one torch thread on shared machines
+            "device": "cpu",
+            "torch_num_threads": 1,
+        },
+        "tasks": {  # gamma = 1 - 1/horizon (module docstring)
+            "CactoToy1D-v0": {"gamma": 0.99},
+            "CactoSingleIntegrator-v0": {"gamma": 0.99},
+            "CactoManipulator-v0": {"gamma": 0.99},
+            "CactoPointMass-v0": {"gamma": 0.995},
+            "CactoDubinsCar-v0": {"gamma": 0.995},
+            "CactoReacher-v0": {"gamma": 0.996},
+        },
+    },
+    "sac": {
+        "defaults": {
+            "policy": "MlpPolicy",
+            # SB3 2.9.2 SAC.__init__ defaults
+            "learning_rate": 3e-4,
+            "buffer_size": 1_000_000,
+            "batch_size": 256,
+            "tau": 0.005,
+            "gamma": 0.99,
+            "train_freq": 1,
+            "gradient_steps": 1,
+            "n_steps": 1,
+            "ent_coef": "auto",
+            "target_update_interval": 1,
+            "target_entropy": "auto",
+            "use_sde": False,
+            # SB3 2.9.2 SACPolicy defaults
+            "policy_kwargs": {"net_arch": [256, 256], "activation_fn": "relu"},
+            # rl-zoo hyperparams/sac.yml MuJoCo rows (HalfCheetah-v3 etc.): SB3 defaults + learning_starts 10000
+            "learning_starts": 10_000,
+            # SB3's usual SAC setup: one env, no normalization (rl-zoo's SAC rows)
+            "n_envs": 1,
+            "normalize": None,
+            "device": "cpu",
+            "torch_num_threads": 1,
+        },
+        "tasks": {  # gamma = 1 - 1/horizon (module docstring)
+            # rl-zoo hyperparams/sac.yml Pendulum-v1 row: lr 1e-3, SB3's learning_starts 100 (a small task)
+            "CactoToy1D-v0": {"gamma": 0.99, "learning_rate": 1e-3, "learning_starts": 100},
+            "CactoSingleIntegrator-v0": {"gamma": 0.99},
+            "CactoManipulator-v0": {"gamma": 0.99},
+            "CactoPointMass-v0": {"gamma": 0.995},
+            "CactoDubinsCar-v0": {"gamma": 0.995},
+            "CactoReacher-v0": {"gamma": 0.996},
+        },
+    },
+}
+
+_ALGORITHMS: dict[str, type[BaseAlgorithm]] = {"ppo": PPO, "sac": SAC}
+_ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu": torch.nn.ReLU, "elu": torch.nn.ELU}
+#: the table keys that are not SB3 constructor arguments
+_OWN_KEYS = ("n_envs", "normalize", "torch_num_threads")
+
+_MODEL_FILE = "model.zip"
+_VECNORM_FILE = "vecnormalize.pkl"
+_META_FILE = "policy.json"
+
+
+def resolve_hyperparameters(algorithm: str, task_id: str) -> dict:
+    """The table row of ``(task_id, algorithm)``: the algorithm's defaults updated by the task's overrides.
+
+    Args:
+      algorithm: "ppo" or "sac".
+      task_id: a Gymnasium id.
+
+    Returns:
+      A fresh, JSON-serializable dict (``policy_kwargs`` merged key by key).
+
+    Raises:
+      KeyError: an unknown algorithm.
+    """
+    if algorithm not in HYPERPARAMS:
+        raise KeyError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(HYPERPARAMS)}")
+    row = copy.deepcopy(HYPERPARAMS[algorithm]["defaults"])
+    overrides = copy.deepcopy(HYPERPARAMS[algorithm]["tasks"].get(task_id, {}))
+    policy_kwargs = {**row.pop("policy_kwargs", {}), **overrides.pop("policy_kwargs", {})}
+    row.update(overrides)
+    row["policy_kwargs"] = policy_kwargs
+    return row
+
+
+def _check_task_id(task_id: str) -> None:
+    """Raise gymnasium's own error (``NameNotFound`` etc.) for an id it does not know."""
+    if not isinstance(task_id, str):
+        raise TypeError(f"a task id is a string, got {type(task_id).__name__}")
+    gym.spec(task_id)
+
+
+def _check_seed(seed: Any) -> int:
+    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= int(seed) < 2**32:
+        raise ValueError(f"seed must be an int in [0, 2**32), got {seed!r}")
+    return int(seed)
+
+
+# ---- the policy ----------------------------------------------------------------------------------------------------
+
+
+class SB3Policy(Policy):
+    """A trained SB3 PPO or SAC model as a deterministic host-side policy.
+
+    Actions are SB3's ``model.predict(obs, deterministic=True)`` (PPO: the Gaussian mean clipped to the action
+    space; SAC: tanh of the mean), of observations normalized with the training run's ``VecNormalize``
+    statistics when it had one, clipped to [-1, 1] as float32.
+
+    Args:
+      model: the SB3 algorithm (PPO or SAC); it is used, not copied.
+      algorithm: "ppo" or "sac".
+      task_id: the task the model was trained on.
+      vec_normalize: the observation statistics: the training run's ``VecNormalize`` (attached to its venv; its
+        current statistics are copied), or the bytes SB3's ``VecNormalize.save`` writes, or None (no normalization).
+    """
+
+    framework = "sb3"
+
+    def __init__(
+        self, model: BaseAlgorithm, algorithm: str, task_id: str, vec_normalize: VecNormalize | bytes | None = None
+    ):
+        if algorithm not in _ALGORITHMS:
+            raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(_ALGORITHMS)}")
+        self._model = model
+        self.algorithm = algorithm
+        self.task_id = task_id
+        # SB3's own pickle of VecNormalize (venv dropped): saved as is, unpickled for the statistics
+        self._vec_normalize_bytes: bytes | None = None
+        self._obs_normalizer: VecNormalize | None = None
+        if vec_normalize is not None:
+            raw = vec_normalize if isinstance(vec_normalize, bytes) else pickle.dumps(vec_normalize)
+            normalizer = pickle.loads(raw)
+            if normalizer.norm_obs:
+                normalizer.training = False
+                self._vec_normalize_bytes, self._obs_normalizer = raw, normalizer
+        self._obs_dim = int(np.prod(model.observation_space.shape))
+        self._act_dim = int(np.prod(model.action_space.shape))
+
+    @property
+    def model(self) -> BaseAlgorithm:
+        """The SB3 model (``PPO`` or ``SAC``, without an env)."""
+        return self._model
+
+    @property
+    def obs_normalizer(self) -> VecNormalize | None:
+        """The ``VecNormalize`` (no venv) whose statistics normalize observations, or None."""
+        return self._obs_normalizer
+
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """Deterministic actions [B, m] in [-1, 1] (float32) for observations [B, obs_dim].
+
+        Raises:
+          ValueError: ``obs`` is not 2-D with ``obs_dim`` columns.
+        """
+        obs = np.asarray(obs, dtype=np.float32)
+        if obs.ndim != 2 or obs.shape[1] != self._obs_dim:
+            raise ValueError(f"expected observations of shape [B, {self._obs_dim}], got {obs.shape}")
+        if self._obs_normalizer is not None:
+            obs = self._obs_normalizer.normalize_obs(obs).astype(np.float32)
+        actions, _ = self._model.predict(obs, deterministic=True)
+        actions = np.asarray(actions, dtype=np.float32).reshape(obs.shape[0], self._act_dim)
+        return np.clip(actions, -1.0, 1.0)
+
+    def save(self, path: str | os.PathLike) -> Path:
+        """Write the policy into the directory ``path`` (created if needed); returns that directory.
+
+        It holds ``model.zip`` (SB3's ``model.save``: ``PPO.load`` / ``SAC.load`` read it), ``vecnormalize.pkl``
+        when observations are normalized (SB3's ``VecNormalize.save``) and ``policy.json`` (algorithm, task id,
+        versions).
+        """
+        out = Path(path)
+        out.mkdir(parents=True, exist_ok=True)
+        self._model.save(out / _MODEL_FILE)
+        if self._vec_normalize_bytes is not None:  # = VecNormalize.save (a pickle of the wrapper without its venv)
+            (out / _VECNORM_FILE).write_bytes(self._vec_normalize_bytes)
+        meta = {
+            "framework": self.framework,
+            "algorithm": self.algorithm,
+            "task_id": self.task_id,
+            "obs_normalization": self._obs_normalizer is not None,
+            "stable_baselines3": stable_baselines3.__version__,
+        }
+        (out / _META_FILE).write_text(json.dumps(meta, indent=1) + "\n")
+        return out
+
+    @classmethod
+    def load(cls, path: str | os.PathLike, task_id: str) -> SB3Policy:
+        """The policy that :meth:`save` wrote into the directory ``path`` (loaded on the CPU).
+
+        Raises:
+          FileNotFoundError: ``path`` is not such a directory.
+          ValueError: the policy was trained on another task, or its spaces do not fit ``task_id``'s env.
+        """
+        root = Path(path)
+        if not (root / _META_FILE).is_file() or not (root / _MODEL_FILE).is_file():
+            raise FileNotFoundError(
+                f"{root} is not a directory written by SB3Policy.save ({_META_FILE}, {_MODEL_FILE})"
+            )
+        meta = json.loads((root / _META_FILE).read_text())
+        if meta.get("task_id") != task_id:
+            raise ValueError(f"the policy in {root} was trained on {meta.get('task_id')!r}, not {task_id!r}")
+        algorithm = meta["algorithm"]
+        model = _ALGORITHMS[algorithm].load(root / _MODEL_FILE, device="cpu")
+        # VecNormalize.load(path, venv) without the venv: the statistics are all a policy needs
+        normalizer = (root / _VECNORM_FILE).read_bytes() if meta.get("obs_normalization") else None
+        if task_id in cacto_envs.list_tasks():  # a cacto task: check the shapes without building an env
+            task = cacto_envs.make_task(task_id)
+            want = ((task.observation_dim,), (task.control_dim,))
+            got = (tuple(model.observation_space.shape), tuple(model.action_space.shape))
+            if got != want:
+                raise ValueError(f"the policy's (observation, action) shapes {got} do not fit {task_id} {want}")
+        return cls(model, algorithm, task_id, normalizer)
+
+
+def _snapshot(model: BaseAlgorithm, algorithm: str, task_id: str, vec_normalize: VecNormalize | None) -> SB3Policy:
+    """An independent copy of ``model`` (SB3 save/load in memory) and of its VecNormalize statistics."""
+    buffer = io.BytesIO()
+    model.save(buffer)
+    buffer.seek(0)
+    clone = _ALGORITHMS[algorithm].load(buffer, device="cpu")
+    return SB3Policy(clone, algorithm, task_id, vec_normalize)
+
+
+# ---- budget and checkpoints ----------------------------------------------------------------------------------------
+
+
+class _TrainingClock:
+    """Training wall time: since construction, minus the excluded (checkpoint) intervals."""
+
+    def __init__(self):
+        self._start = time.perf_counter()
+        self._excluded = 0.0
+
+    def elapsed(self) -> float:
+        return time.perf_counter() - self._start - self._excluded
+
+    def exclude(self, seconds: float) -> None:
+        self._excluded += seconds
+
+
+class _BudgetCallback(BaseCallback):
+    """Stops SB3's ``learn`` at the budget and runs the checkpoints (see the module docstring).
+
+    After each vector step: once the step or time budget is reached, the final checkpoint runs and training stops;
+    otherwise the intermediate checkpoint targets passed since the last step (env-step counts, or training times
+    for a wall-time-only budget) run ONE checkpoint. A user callback returning True stops training there.
+    """
+
+    def __init__(
+        self,
+        *,
+        budget: Budget,
+        algorithm: str,
+        task_id: str,
+        clock: _TrainingClock,
+        user_callback: Callback | None,
+        run_dir: Path | None,
+        vec_normalize: VecNormalize | None,
+        updates: list[int],
+    ):
+        super().__init__(verbose=0)
+        self.budget = budget
+        self.algorithm = algorithm
+        self.task_id = task_id
+        self.clock = clock
+        self.user_callback = user_callback
+        self.run_dir = run_dir
+        self.vec_normalize = vec_normalize
+        self.updates = updates  # a one-element list, incremented by an optimizer hook
+        steps = budget.checkpoint_steps()
+        if steps is not None:
+            self._targets = [float(s) for s in steps[:-1]]  # the last one is the end: the final checkpoint
+            self._by_steps = True
+        else:
+            k = budget.checkpoints
+            self._targets = [budget.wall_seconds * (i + 1) / k for i in range(k - 1)]
+            self._by_steps = False
+        self._next = 0
+        self.checkpoints: list[Checkpoint] = []
+        self.policy_at_stop: SB3Policy | None = None
+        self.finished = False  # a final checkpoint ran, or the user callback stopped training
+
+    def _on_step(self) -> bool:
+        wall = self.clock.elapsed()
+        steps = self.num_timesteps
+        b = self.budget
+        if (b.env_steps is not None and steps >= b.env_steps) or (
+            b.wall_seconds is not None and wall >= b.wall_seconds
+        ):
+            self.checkpoint(wall, final=True)
+            return False
+        due = False
+        progress = steps if self._by_steps else wall
+        while self._next < len(self._targets) and progress >= self._targets[self._next]:
+            self._next += 1
+            due = True
+        if due and self.checkpoint(wall, final=False):
+            return False
+        return True
+
+    def checkpoint(self, wall: float, final: bool) -> bool:
+        """Snapshot, save to run_dir, call the user; returns whether the user asked to stop."""
+        t0 = time.perf_counter()
+        try:
+            ckpt = Checkpoint(int(self.num_timesteps), int(self.updates[0]), wall, final=final)
+            policy = _snapshot(self.model, self.algorithm, self.task_id, self.vec_normalize)
+            if self.run_dir is not None:
+                policy.save(self.run_dir / f"policy_{ckpt.env_steps}")
+            stop = bool(self.user_callback(ckpt, policy)) if self.user_callback is not None else False
+            self.checkpoints.append(ckpt)
+            self.policy_at_stop = policy
+            self.finished = final or stop
+            return stop
+        finally:
+            self.clock.exclude(time.perf_counter() - t0)
+
+
+# ---- the baselines -------------------------------------------------------------------------------------------------
+
+
+class _SB3Baseline(Baseline):
+    """Shared implementation of the SB3 baselines (see the module docstring)."""
+
+    library = "stable-baselines3"
+
+    def hyperparameters(self, task_id: str) -> dict:
+        """The resolved hyperparameters of this algorithm on ``task_id`` (:data:`HYPERPARAMS`), JSON-serializable.
+
+        Raises:
+          gymnasium.error.NameNotFound: ``task_id`` is not a registered Gymnasium id.
+        """
+        _check_task_id(task_id)
+        return resolve_hyperparameters(self.algorithm, task_id)
+
+    def train(
+        self,
+        task_id: str,
+        seed: int,
+        budget: Budget,
+        callback: Callback | None = None,
+        run_dir: str | os.PathLike | None = None,
+    ) -> SB3Policy:
+        """Train SB3's algorithm on ``task_id`` until the budget is spent (see the module docstring).
+
+        Args:
+          task_id: a registered Gymnasium id, e.g. "CactoPointMass-v0".
+          seed: an int in [0, 2**32): SB3's seed (python, numpy, torch, action space) and the vec env's (sub-env i
+            is reset with ``seed + i``).
+          budget: env steps (over all envs) and/or training wall seconds, the first reached ends training; its
+            ``checkpoints`` spaced in env steps (or in wall time for a wall-time-only budget).
+          callback: ``callback(Checkpoint, SB3Policy)`` at each checkpoint, the last with ``final=True``;
+            returning True stops training (that checkpoint is then the last one). Its time is not training time.
+          run_dir: when given, each checkpoint's policy is first saved as ``run_dir/policy_<env_steps>``
+            (:meth:`SB3Policy.save`).
+
+        Returns:
+          The policy at the end of training (a snapshot, as given to the last callback).
+
+        Raises:
+          gymnasium.error.NameNotFound: an unknown task id.
+          ValueError: a negative, too large or non-integer seed.
+          TypeError: ``budget`` is not a Budget, or ``callback`` is not callable.
+        """
+        clock = _TrainingClock()
+        _check_task_id(task_id)
+        seed = _check_seed(seed)
+        if not isinstance(budget, Budget):
+            raise TypeError(f"budget must be a baselines.api.Budget, got {type(budget).__name__}")
+        if callback is not None and not callable(callback):
+            raise TypeError(f"callback must be callable or None, got {type(callback).__name__}")
+        run_path = None if run_dir is None else Path(run_dir)
+        if run_path is not None:
+            run_path.mkdir(parents=True, exist_ok=True)
+
+        hp = self.hyperparameters(task_id)
+        threads = torch.get_num_threads()
+        if hp.get("torch_num_threads"):
+            torch.set_num_threads(int(hp["torch_num_threads"]))
+        venv = None
+        handle = None
+        try:
+            venv = make_vec_env(task_id, n_envs=int(hp["n_envs"]), seed=seed, vec_env_cls=DummyVecEnv)
+            vec_normalize = None
+            if hp.get("normalize"):
+                vec_normalize = venv = VecNormalize(venv, gamma=hp["gamma"], **hp["normalize"])
+            kwargs = {k: v for k, v in hp.items() if k not in _OWN_KEYS}
+            policy_kwargs = dict(kwargs.pop("policy_kwargs"))
+            if "activation_fn" in policy_kwargs:
+                policy_kwargs["activation_fn"] = _ACTIVATIONS[policy_kwargs["activation_fn"]]
+            model = _ALGORITHMS[self.algorithm](env=venv, seed=seed, policy_kwargs=policy_kwargs, verbose=0, **kwargs)
+
+            updates = [0]
+
+            def count(*_):
+                updates[0] += 1
+
+            optimizer = model.policy.optimizer if self.algorithm == "ppo" else model.critic.optimizer
+            handle = optimizer.register_step_post_hook(count)
+            stopper = _BudgetCallback(
+                budget=budget,
+                algorithm=self.algorithm,
+                task_id=task_id,
+                clock=clock,
+                user_callback=callback,
+                run_dir=run_path,
+                vec_normalize=vec_normalize,
+                updates=updates,
+            )
+            # the callback ends training at the budget; SB3's own step limit is only a backstop
+            total = budget.env_steps if budget.env_steps is not None else 2**62
+            model.learn(total_timesteps=total, callback=stopper, progress_bar=False)
+            if not stopper.finished:  # SB3 stopped by itself (not expected): the end still gets its final checkpoint
+                stopper.checkpoint(clock.elapsed(), final=True)
+            return stopper.policy_at_stop
+        finally:
+            if handle is not None:
+                handle.remove()
+            if venv is not None:
+                venv.close()
+            torch.set_num_threads(threads)
+
+
+class SB3PPO(_SB3Baseline):
+    """Stable-Baselines3 PPO (``MlpPolicy``, 8 envs, VecNormalize); hyperparameters: ``HYPERPARAMS["ppo"]``."""
+
+    name = "sb3-ppo"
+    algorithm = "ppo"
+
+
+class SB3SAC(_SB3Baseline):
+    """Stable-Baselines3 SAC (``MlpPolicy``, one env); hyperparameters: ``HYPERPARAMS["sac"]``."""
+
+    name = "sb3-sac"
+    algorithm = "sac"
+
+
+__all__ = ["HYPERPARAMS", "resolve_hyperparameters", "SB3Policy", "SB3PPO", "SB3SAC"]
