@@ -10,10 +10,16 @@ library implementation (Brax, Stable-Baselines3, TorchRL), with the hyperparamet
 into every result). Training stops at the first budget reached (env steps or wall seconds, both recorded).
 
 Checkpoints: ``budget.checkpoints`` times along training (evenly in env steps; the last one at the end), the
-baseline calls ``callback(Checkpoint, Policy)``; a callback returning True stops training. The time spent inside
-the callback (the runner's evaluation) is NOT counted in ``Checkpoint.wall_seconds``: it is training time only.
+baseline calls ``callback(Checkpoint, Policy)``, at the first step at or past each checkpoint's step count (a
+vectorized collector can pass it by up to num_envs - 1 steps, and one callback then covers every checkpoint it
+passed, so there may be fewer calls than ``budget.checkpoints``). The checkpoint at the end of the budget has
+``final=True``; a callback returning True stops training right there (that checkpoint stays the last, with
+``final=False``). The policy handed to a callback is a snapshot: later training does not change it.
+The training clock starts when ``train`` is called (env construction and compilation are training time a user
+pays); the time spent inside the callback (the runner's evaluation) and in saving checkpoints is NOT counted in
+``Checkpoint.wall_seconds``. ``Checkpoint.updates`` counts gradient steps (optimizer steps of the policy).
 When ``run_dir`` is given, each checkpoint's policy is saved there first (``policy_<env_steps>``), so a run can be
-inspected or re-evaluated later with :meth:`Policy.load`.
+inspected or re-evaluated later with :meth:`Baseline.load_policy`.
 
 A policy is deterministic (the mean action of a stochastic policy) and host-side: numpy in, numpy out.
 :func:`policy_warm_starts` rolls any such policy out through the task's own dynamics (the same semantics as
@@ -117,6 +123,14 @@ class Baseline(abc.ABC):
     name: str = ""
     library: str = ""
     algorithm: str = ""
+    #: the Policy subclass this baseline's ``train`` returns (and :meth:`load_policy` reads)
+    policy_class: type[Policy] | None = None
+
+    def load_policy(self, path: str | os.PathLike, task_id: str) -> Policy:
+        """A policy this baseline saved (a checkpoint ``run_dir/policy_<env_steps>`` or ``Policy.save``'s output)."""
+        if self.policy_class is None:
+            raise NotImplementedError(f"{type(self).__name__} declares no policy_class")
+        return self.policy_class.load(path, task_id)
 
     @abc.abstractmethod
     def hyperparameters(self, task_id: str) -> dict:

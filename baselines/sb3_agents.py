@@ -435,6 +435,7 @@ class _SB3Baseline(Baseline):
     """Shared implementation of the SB3 baselines (see the module docstring)."""
 
     library = "stable-baselines3"
+    policy_class = SB3Policy
 
     def hyperparameters(self, task_id: str) -> dict:
         """The resolved hyperparameters of this algorithm on ``task_id`` (:data:`HYPERPARAMS`), JSON-serializable.
