@@ -262,11 +262,17 @@ def _run_ray(todo: list[Cell], results: Path, address: str, cpus_per_cell: float
         runtime_env={"working_dir": str(cells.REPO), "excludes": [".venv", "out", "runs", ".git"]},
     )
     remote = ray.remote(num_cpus=cpus_per_cell)(_ray_cell)
+    from cacto_algo.provenance import provenance
+
+    commit = provenance()["git_commit"]  # the workers get the checkout without .git: the driver's commit
     pending = {remote.remote(c.to_json()): c for c in todo}
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
         cell = pending.pop(done[0])
-        cells.write_json(result_path(cell, results), ray.get(done[0]))  # written here, on the driver
+        out = ray.get(done[0])
+        out["provenance"]["git_commit"] = out["provenance"]["git_commit"] or commit
+        out["provenance"]["ray_address"] = address
+        cells.write_json(result_path(cell, results), out)  # written here, on the driver
         print(f"done {cell.name} ({len(pending)} left)", flush=True)
 
 

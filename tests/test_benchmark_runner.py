@@ -87,6 +87,20 @@ def test_a_cell_runs_in_a_fresh_process(tmp_path, monkeypatch):
     assert not list((tmp_path / "r").rglob(".*.tmp"))  # nothing written half
 
 
+@pytest.mark.slow
+def test_cells_as_ray_tasks(tmp_path, monkeypatch):
+    """``--ray-address local``: a local Ray cluster runs the cell, the driver stores it (needs ``cacto[ray]``)."""
+    pytest.importorskip("ray")
+    suite = suites.Suite(
+        name="test-ray", tasks=("CactoToy1D-v0",), algorithms=("naive",), budgets={"*": suites.CellBudget(1.0)}
+    )
+    monkeypatch.setitem(suites.SUITES, suite.name, suite)
+    (cell,) = run.main("test-ray", results=tmp_path / "r", ray_address="local", cpus_per_cell=1)
+    assert cell["final"]["n"] == 64 and cell["provenance"]["ray_address"] == "local"
+    assert cell["provenance"]["git_commit"]  # the driver's
+    assert json.loads((tmp_path / "r" / "test-ray" / "CactoToy1D-v0__naive.json").read_text()) == cell
+
+
 def test_cells_of_a_suite():
     suite = suites.get("pointmass-paper")
     cells = run.cells_of(suite, seeds=2)

@@ -28,7 +28,7 @@ def test_the_wheel_holds_the_library_only():
 def test_dependencies_are_ranges():
     project = PYPROJECT["project"]
     reqs = [Requirement(r) for r in project["dependencies"]]
-    for extra, items in project["optional-dependencies"].items():
+    for items in project["optional-dependencies"].values():
         reqs += [Requirement(r) for r in items if not r.startswith("cacto[")]
     pinned = sorted(r.name for r in reqs if any(s.operator == "==" for s in r.specifier))
     assert pinned == ["ruff"], pinned  # the formatter's output is pinned on purpose
