@@ -147,7 +147,7 @@ def test_render_rgb_array(task_id):
 def test_vector_env_equals_single_envs_step_for_step(task_id):
     n, seed = 3, 11
     vec = gym.make_vec(task_id, num_envs=n, vectorization_mode="vector_entry_point")
-    assert vec.metadata["autoreset_mode"] == gym.vector.AutoresetMode.SAME_STEP
+    assert vec.metadata["autoreset_mode"] == vec.unwrapped.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP
     singles = [gym.make(task_id) for _ in range(n)]
     horizon = vec.unwrapped.task.horizon
     n_steps = horizon + 5  # crosses one autoreset

@@ -212,6 +212,8 @@ class CactoVectorEnv(gym.vector.VectorEnv):
     """
 
     metadata = {"autoreset_mode": AutoresetMode.SAME_STEP, "render_modes": []}
+    #: also an attribute, as Gymnasium's own vector envs have it (TorchRL's GymWrapper reads the attribute)
+    autoreset_mode = AutoresetMode.SAME_STEP
 
     def __init__(self, task_id: Task | str, num_envs: int = 1, params: Params | None = None, **task_kwargs):
         task_kwargs.pop("max_episode_steps", None)
