@@ -136,6 +136,15 @@ def summarize(runs: list[dict]) -> dict:
                 "reached": f"{len(reached)}/{len(mine)}",
                 "to_problems_to_target_median": float(np.median(reached)) if reached else None,
                 "final_quartiles": finals,
+                # the calibrated budget's effect: iLQR success / share capped in the TO phases after the first
+                "to_success_after_first_median": float(
+                    np.median([np.mean([r["to_success_rate"] for r in c["curve"][1:]] or [np.nan]) for c in mine])
+                ),
+                "to_capped_after_first_median": float(
+                    np.median(
+                        [np.mean([v for v in c["to_capped_rate"][1:] if v is not None] or [np.nan]) for c in mine]
+                    )
+                ),
                 "wall_seconds_median": float(np.median([c["wall_seconds"] for c in mine])),
             }
         out[task] = {"target_best_basin_rate": target, "algos": per_algo}
