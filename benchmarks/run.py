@@ -2,6 +2,7 @@
 
     python -m benchmarks.run --suite pointmass-paper --seeds 5 [--workers 1] [--ray-address auto]
     python -m benchmarks.run --suite pointmass-paper --list          # the cells and which are done
+    python -m benchmarks.run --suite pointmass-paper --seeds 1 --algorithms cacto-bic sb3-ppo naive
 
 A cell trains one method under the suite's budget (``benchmarks.suites``) and evaluates it along training with the
 papers' protocol, on the task's evaluation set (``cacto_algo.training.evaluation_set``: the Hard Region grid of a
@@ -284,10 +285,17 @@ def main(
     results: Path = RESULTS,
     in_process: bool = False,
     cpus_per_cell: float = 2.0,
+    algorithms: list[str] | None = None,
 ) -> list[dict]:
-    """Run every missing cell of a suite; returns every cell's result (stored ones included)."""
+    """Run every missing cell of a suite (or of its ``algorithms`` only); returns every cell's result (stored ones
+    included)."""
     suite = suites.get(suite_name)
     all_cells = cells_of(suite, seeds)
+    if algorithms:
+        unknown = sorted(set(algorithms) - set(suite.algorithms))
+        if unknown:
+            raise ValueError(f"{', '.join(unknown)} not in suite {suite.name} ({', '.join(suite.algorithms)})")
+        all_cells = [c for c in all_cells if c.algorithm in algorithms]
     todo = [c for c in all_cells if not result_path(c, results).is_file()]
     print(f"{suite.name}: {len(all_cells)} cells, {len(all_cells) - len(todo)} done, {len(todo)} to run", flush=True)
     if ray_address:
@@ -312,6 +320,7 @@ if __name__ == "__main__":
     p.add_argument("--ray-address", default=None, help="run the cells as Ray tasks ('auto', an address, or 'local')")
     p.add_argument("--cpus-per-cell", type=float, default=2.0, help="Ray: CPUs reserved per cell")
     p.add_argument("--results", type=Path, default=RESULTS)
+    p.add_argument("--algorithms", nargs="+", help="run only these algorithms of the suite")
     p.add_argument("--list", action="store_true", help="list the cells and whether each is done")
     p.add_argument("--cell", help=argparse.SUPPRESS)  # internal: run one cell (JSON) in this process and store it
     a = p.parse_args()
@@ -323,4 +332,4 @@ if __name__ == "__main__":
         for c in cells_of(suites.get(a.suite), a.seeds):
             print(("done  " if result_path(c, a.results).is_file() else "todo  ") + c.name)
         sys.exit(0)
-    main(a.suite, a.seeds, a.workers, a.ray_address, a.results, cpus_per_cell=a.cpus_per_cell)
+    main(a.suite, a.seeds, a.workers, a.ray_address, a.results, cpus_per_cell=a.cpus_per_cell, algorithms=a.algorithms)
