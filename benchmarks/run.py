@@ -116,7 +116,7 @@ def evaluate_policy(task, params, evalset, policy):
     from baselines import api
     from cacto_algo import evaluate
 
-    ilqr = dataclasses.replace(evaluate.default_config(task), compact=False)  # as cacto_algo.training evaluates
+    ilqr = evaluate.default_config(task, compact=False)  # as cacto_algo.training evaluates
     jax_policy = getattr(policy, "jax_policy", None)
     if jax_policy is not None:  # a JAX policy: the jitted rollout
         result = evaluate.warmstart_costs(task, jax_policy(), evalset.x0s, params, config=ilqr)
@@ -142,7 +142,7 @@ def _progress(cell: Cell, row: dict) -> None:
 def _run_reference(cell: Cell, task, params, evalset) -> tuple[list, dict]:
     from cacto_algo import evaluate
 
-    ilqr = dataclasses.replace(evaluate.default_config(task), compact=False)
+    ilqr = evaluate.default_config(task, compact=False)
     us = None
     if cell.algorithm != "naive":
         grid = evaluate.hard_region_grid(task, params)

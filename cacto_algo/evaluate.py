@@ -107,12 +107,12 @@ def hard_region_grid(task: Task, params: Params | None = None, seed: int = 0, at
 Policy = Callable[[jax.Array], jax.Array]  # a batch of observations [B, obs_dim] -> actions [B, m] in [-1, 1]
 
 
-def default_config(task: Task) -> ILQRConfig:
+def default_config(task: Task, **overrides) -> ILQRConfig:
     """The iLQR settings of every evaluation row: the calibrated NAIVE budget (the p99 of the iterations to
     converge from zero controls), whatever the provider. A learned warm start usually needs far fewer
     iterations, but giving every provider the same generous cap compares the basins they reach, not how fast
-    they get there."""
-    return ILQRConfig.for_task(task.id, warm_start="naive")
+    they get there. ``overrides``: speed-only fields such as ``compact``."""
+    return ILQRConfig.for_task(task.id, warm_start="naive", **overrides)
 
 
 @functools.partial(jax.jit, static_argnames=("task",))

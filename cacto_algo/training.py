@@ -128,7 +128,7 @@ def evaluate_policy(
 ) -> tuple[dict, evaluate.WarmStartResult]:
     """The actor's row (TO from its warm starts, scored) next to the reference rows, and the raw result."""
     policy = networks.make_policy(config.network, nets.actor, nets.normalizer)
-    ilqr = dataclasses.replace(evaluate.default_config(task), compact=config.to_compaction)
+    ilqr = evaluate.default_config(task, compact=config.to_compaction)
     result = evaluate.warmstart_costs(task, policy, evalset.x0s, params, config=ilqr)
     row = dataclasses.asdict(evaluate.score(result, evalset.reference))
     row["policy_alone_cost"] = float(np.mean(result.warm_start_cost))
