@@ -93,7 +93,9 @@ def time_to(cells: list[dict], predicate) -> dict:
 def _device(cell: dict) -> str:
     prov = cell.get("provenance", {})
     kinds = sorted(set(prov.get("devices") or ["?"]))
-    return f"{prov.get('jax_backend', '?')} ({', '.join(kinds)}; {prov.get('cpu_count', '?')} cores)"
+    total, used = prov.get("cpu_count", "?"), prov.get("cpu_affinity")
+    cores = f"{total} cores" if used in (None, total) else f"{used} of {total} cores"
+    return f"{prov.get('jax_backend', '?')} ({', '.join(kinds)}; {cores})"
 
 
 def summarize(cells: list[dict]) -> list[dict]:
@@ -159,7 +161,8 @@ def _budget(s: dict) -> str:
         return "none (no training)"
     b = s["budget"]
     steps = f", <= {b['env_steps']} steps" if b.get("env_steps") else ""
-    return f"{b['minutes']:g} min{steps}"
+    cores = f" on {b['cores']} core{'s' if b['cores'] > 1 else ''}" if b.get("cores") else ""
+    return f"{b['minutes']:g} min{cores}{steps}"
 
 
 def leaderboard(summaries: list[dict]) -> str:

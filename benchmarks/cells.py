@@ -49,11 +49,35 @@ def write_json(path: Path, obj) -> None:
     os.replace(tmp, path)
 
 
-def run_isolated(path: Path, module: str, argv: list[str]) -> dict:
-    """The stored cell at ``path``, after running ``python -m module *argv`` (which writes it) if it is missing."""
+def pinned_env(n_cores: int) -> dict:
+    """The environment of a process pinned to ``n_cores`` cores: its BLAS / OpenMP thread pools sized to match
+    (torch reads OMP_NUM_THREADS; XLA sizes its pool from the CPU affinity itself)."""
+    n = str(n_cores)
+    return {**os.environ, "OMP_NUM_THREADS": n, "MKL_NUM_THREADS": n, "OPENBLAS_NUM_THREADS": n}
+
+
+def run_isolated(path: Path, module: str, argv: list[str], cores: tuple[int, ...] | None = None) -> dict:
+    """The stored cell at ``path``, after running ``python -m module *argv`` (which writes it) if it is missing.
+
+    ``cores``: pin the subprocess to these CPU cores (Linux ``sched_setaffinity``; ignored where it is missing).
+    """
     if not path.is_file():
-        subprocess.run([sys.executable, "-m", module, *argv], check=True, cwd=REPO)
+        env, pin = None, None
+        if cores and hasattr(os, "sched_setaffinity"):
+            env = pinned_env(len(cores))
+
+            def pin():
+                os.sched_setaffinity(0, cores)
+
+        subprocess.run([sys.executable, "-m", module, *argv], check=True, cwd=REPO, env=env, preexec_fn=pin)
     return json.loads(path.read_text())
 
 
-__all__ = ["eval_curve", "write_json", "run_isolated", "REPO"]
+def available_cores() -> list[int]:
+    """The CPU cores this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return sorted(os.sched_getaffinity(0))
+    return list(range(os.cpu_count() or 1))
+
+
+__all__ = ["eval_curve", "write_json", "run_isolated", "pinned_env", "available_cores", "REPO"]

@@ -18,10 +18,12 @@ Cells are stored in ``benchmarks/results/runs/<suite>/<cell>.json`` (atomically:
 rename) with provenance (git commit and dirty flag, package versions, device, load) and the resolved config or
 hyperparameters. A stored cell is never run again; a killed cell left nothing in the results and restarts
 cleanly (its scratch directory under ``out/run/`` is wiped first; a CACTO cell resumes from its checkpoints, which
-is the same run bit for bit). Cells run in fresh subprocesses, ``--workers`` at once (default: one per 2 cores,
-so each cell has a core pair; wall-time budgets then compare like with like), or as Ray tasks on a cluster when
-``--ray-address`` is given (``pip install "cacto[ray]"``; the checkout is shipped as the working directory, results
-come back to this machine). Each cell prints a progress line at each checkpoint.
+is the same run bit for bit). Cells run in fresh subprocesses; a cell whose budget names ``cores`` is pinned to
+that many cores of its own (CPU affinity), as many cells at once as the cores allow, so a wall-time budget buys the
+same compute in every cell (``--workers`` may lower that; cells without a core budget run one per 2 cores,
+unpinned), or as Ray tasks on a cluster when ``--ray-address`` is given (each reserving its core budget;
+``pip install "cacto[ray]"``; the checkout is shipped as the working directory, results come back to this
+machine). Each cell prints a progress line at each checkpoint.
 """
 
 from __future__ import annotations
@@ -31,6 +33,7 @@ import concurrent.futures
 import dataclasses
 import json
 import os
+import queue
 import shutil
 import sys
 import time
@@ -69,7 +72,7 @@ class Cell:
         algo = self.algorithm.replace(" ", "-")
         if self.kind == "reference":
             return f"{self.task}__{algo}"
-        return f"{self.task}__{algo}__s{self.seed}__{self.budget.minutes:g}min"
+        return f"{self.task}__{algo}__s{self.seed}__{self.budget.tag()}"
 
     def to_json(self) -> str:
         return json.dumps({**dataclasses.asdict(self), "budget": dataclasses.asdict(self.budget)})
@@ -237,7 +240,7 @@ def result_path(cell: Cell, results: Path = RESULTS) -> Path:
     return results / cell.suite / f"{cell.name}.json"
 
 
-def _run_local(cell: Cell, results: Path, in_process: bool) -> dict:
+def _run_local(cell: Cell, results: Path, in_process: bool, slots: queue.Queue | None = None) -> dict:
     path = result_path(cell, results)
     if path.is_file():
         return json.loads(path.read_text())
@@ -245,7 +248,33 @@ def _run_local(cell: Cell, results: Path, in_process: bool) -> dict:
         out = run_cell(cell)
         cells.write_json(path, out)
         return out
-    return cells.run_isolated(path, "benchmarks.run", ["--cell", cell.to_json(), "--results", str(results)])
+    cores = slots.get() if slots is not None and cell.budget.cores else None
+    try:
+        argv = ["--cell", cell.to_json(), "--results", str(results)]
+        return cells.run_isolated(path, "benchmarks.run", argv, cores=cores[: cell.budget.cores] if cores else None)
+    finally:
+        if cores is not None:
+            slots.put(cores)
+
+
+def core_slots(todo: list[Cell], workers: int | None) -> tuple[int, queue.Queue | None]:
+    """(workers, the disjoint core sets they pin their cells to) for a local run of ``todo``.
+
+    Cells with a ``cores`` budget get their own cores: at most (available cores // the largest such budget) run at
+    once, each on a fixed set of cores. Without one, ``workers`` defaults to one per 2 cores, unpinned.
+    """
+    available = cells.available_cores()
+    need = max((c.budget.cores or 0 for c in todo), default=0)
+    if not need:
+        return workers or max(1, len(available) // 2), None
+    if need > len(available):
+        raise SystemExit(f"these cells need {need} cores each; this process may use {len(available)}")
+    fit = len(available) // need
+    workers = min(workers or fit, fit)
+    slots: queue.Queue = queue.Queue()
+    for i in range(workers):
+        slots.put(tuple(available[i * need : (i + 1) * need]))
+    return workers, slots
 
 
 def _ray_cell(text: str) -> dict:
@@ -262,11 +291,11 @@ def _run_ray(todo: list[Cell], results: Path, address: str, cpus_per_cell: float
         address=None if address == "local" else address,
         runtime_env={"working_dir": str(cells.REPO), "excludes": [".venv", "out", "runs", ".git"]},
     )
-    remote = ray.remote(num_cpus=cpus_per_cell)(_ray_cell)
+    remote = ray.remote(_ray_cell)
     from cacto_algo.provenance import provenance
 
     commit = provenance()["git_commit"]  # the workers get the checkout without .git: the driver's commit
-    pending = {remote.remote(c.to_json()): c for c in todo}
+    pending = {remote.options(num_cpus=c.budget.cores or cpus_per_cell).remote(c.to_json()): c for c in todo}
     while pending:
         done, _ = ray.wait(list(pending), num_returns=1)
         cell = pending.pop(done[0])
@@ -301,11 +330,14 @@ def main(
     if ray_address:
         _run_ray(todo, results, ray_address, cpus_per_cell)
     else:
-        workers = workers or max(1, (os.cpu_count() or 2) // 2)
-        if in_process:
-            workers = 1
+        workers, slots = (1, None) if in_process else core_slots(todo, workers)
+        if slots is not None:
+            print(
+                f"{workers} at once, each pinned to its own {max(c.budget.cores or 0 for c in todo)} core(s)",
+                flush=True,
+            )
         with concurrent.futures.ThreadPoolExecutor(max_workers=workers) as pool:
-            futures = {pool.submit(_run_local, c, results, in_process): c for c in todo}
+            futures = {pool.submit(_run_local, c, results, in_process, slots): c for c in todo}
             for i, future in enumerate(concurrent.futures.as_completed(futures)):
                 future.result()
                 print(f"done {futures[future].name} ({i + 1}/{len(todo)})", flush=True)
@@ -316,9 +348,11 @@ if __name__ == "__main__":
     p = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     p.add_argument("--suite", default="pointmass-paper", choices=list(suites.SUITES))
     p.add_argument("--seeds", type=int, default=None, help="seeds per cell (default: the suite's)")
-    p.add_argument("--workers", type=int, default=None, help="cells at once (default: one per 2 cores)")
+    p.add_argument(
+        "--workers", type=int, default=None, help="cells at once (default: as many as the cells' core budgets allow)"
+    )
     p.add_argument("--ray-address", default=None, help="run the cells as Ray tasks ('auto', an address, or 'local')")
-    p.add_argument("--cpus-per-cell", type=float, default=2.0, help="Ray: CPUs reserved per cell")
+    p.add_argument("--cpus-per-cell", type=float, default=2.0, help="Ray: CPUs reserved per cell without a core budget")
     p.add_argument("--results", type=Path, default=RESULTS)
     p.add_argument("--algorithms", nargs="+", help="run only these algorithms of the suite")
     p.add_argument("--list", action="store_true", help="list the cells and whether each is done")

@@ -27,11 +27,15 @@ class CellBudget:
       minutes: training wall time.
       env_steps: baselines only: a cap on env steps (None: the wall time alone).
       checkpoints: baselines only: evaluations along training (CACTO evaluates after every iteration).
+      cores: the CPU cores the cell is pinned to (Linux CPU affinity; its BLAS/OpenMP threads set to match), so
+        that cells running side by side do not share cores and a wall-time budget means the same compute in
+        every cell; None: unpinned, the whole machine.
     """
 
     minutes: float
     env_steps: int | None = None
     checkpoints: int = 10
+    cores: int | None = None
 
     def __post_init__(self):
         if not self.minutes > 0:
@@ -40,10 +44,19 @@ class CellBudget:
             raise ValueError(f"env_steps must be >= 1, got {self.env_steps}")
         if self.checkpoints < 1:
             raise ValueError(f"checkpoints must be >= 1, got {self.checkpoints}")
+        if self.cores is not None and (
+            isinstance(self.cores, bool) or not isinstance(self.cores, int) or self.cores < 1
+        ):
+            raise ValueError(f"cores must be a positive int or None, got {self.cores!r}")
 
     def label(self) -> str:
         steps = f", <= {self.env_steps} env steps" if self.env_steps else ""
-        return f"{self.minutes:g} min{steps}"
+        cores = f" on {self.cores} core{'s' if self.cores > 1 else ''}" if self.cores else ""
+        return f"{self.minutes:g} min{cores}{steps}"
+
+    def tag(self) -> str:
+        """The budget's part of a cell name, e.g. ``5min-1core``."""
+        return f"{self.minutes:g}min" + (f"-{self.cores}core" if self.cores else "")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -75,16 +88,17 @@ SUITES: dict[str, Suite] = {
             name="pointmass-paper",
             tasks=("CactoPointMass-v0",),
             algorithms=(*CACTO_ALGOS, *_ALL_RL, *REFERENCE_ALGOS),
-            budgets={"*": CellBudget(minutes=8.0, checkpoints=8)},
+            budgets={"*": CellBudget(minutes=5.0, checkpoints=8, cores=1)},
             description="CACTO-BIC Fig. 6 / CACTO-SL Fig. 10: every method as the warm-start provider of TO on the "
-            "point mass's Hard Region grid, 8 minutes of training each on this machine",
+            "point mass's Hard Region grid, 5 minutes of training each on one CPU core of its own",
         ),
         Suite(
             name="reacher-standalone",
             tasks=("CactoReacher-v0",),
             algorithms=("cacto-bic", "brax-ppo", "sb3-ppo", "torchrl-ppo"),
-            budgets={"*": CellBudget(minutes=8.0, checkpoints=8)},
-            description="CACTO-BIC Fig. 7: the policy alone (no TO) on the Reacher's evaluation set",
+            budgets={"*": CellBudget(minutes=5.0, checkpoints=8, cores=1)},
+            description="CACTO-BIC Fig. 7: the policy alone (no TO) on the Reacher's evaluation set, 5 minutes of "
+            "training each on one CPU core of its own",
         ),
         Suite(
             name="smoke",

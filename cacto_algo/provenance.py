@@ -65,6 +65,7 @@ def provenance() -> dict:
         "devices": [str(d.device_kind) for d in devices],
         "machine": platform.machine(),
         "cpu_count": os.cpu_count(),
+        "cpu_affinity": len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count(),
         "load_average": os.getloadavg(),
         "python": platform.python_version(),
     }

@@ -78,11 +78,15 @@ def test_a_cell_runs_in_a_fresh_process(tmp_path, monkeypatch):
     """The default path of ``main``: each cell in a subprocess (~20 s idle: the child's imports and compilation)."""
     monkeypatch.setattr(run, "WORK", tmp_path / "work")
     suite = suites.Suite(
-        name="test-naive", tasks=("CactoToy1D-v0",), algorithms=("naive",), budgets={"*": suites.CellBudget(1.0)}
+        name="test-naive",
+        tasks=("CactoToy1D-v0",),
+        algorithms=("naive",),
+        budgets={"*": suites.CellBudget(1.0, cores=1)},
     )
     monkeypatch.setitem(suites.SUITES, suite.name, suite)
     (cell,) = run.main("test-naive", results=tmp_path / "r")
     assert cell["algorithm"] == "naive" and cell["final"]["n"] == 64
+    assert cell["provenance"]["cpu_affinity"] == 1  # pinned to one core of its own
     assert (tmp_path / "r" / "test-naive" / "CactoToy1D-v0__naive.json").is_file()
     assert not list((tmp_path / "r").rglob(".*.tmp"))  # nothing written half
 
@@ -92,7 +96,7 @@ def test_cells_as_ray_tasks(tmp_path, monkeypatch):
     """``--ray-address local``: a local Ray cluster runs the cell, the driver stores it (needs ``cacto[ray]``)."""
     pytest.importorskip("ray")
     suite = suites.Suite(
-        name="test-ray", tasks=("CactoToy1D-v0",), algorithms=("naive",), budgets={"*": suites.CellBudget(1.0)}
+        name="test-ray", tasks=("CactoToy1D-v0",), algorithms=("naive",), budgets={"*": suites.CellBudget(1.0, cores=1)}
     )
     monkeypatch.setitem(suites.SUITES, suite.name, suite)
     (cell,) = run.main("test-ray", results=tmp_path / "r", ray_address="local", cpus_per_cell=1)
@@ -118,6 +122,23 @@ def test_cells_of_a_suite():
         suites.get("pointmass")
     with pytest.raises(ValueError, match="minutes"):
         suites.CellBudget(minutes=0)
+    with pytest.raises(ValueError, match="cores"):
+        suites.CellBudget(minutes=1, cores=0)
+    assert suites.CellBudget(5, cores=1).tag() == "5min-1core" and suites.CellBudget(0.5).tag() == "0.5min"
+
+
+def test_core_slots_pin_each_cell_to_cores_of_its_own(monkeypatch):
+    from benchmarks import cells as cells_mod
+
+    monkeypatch.setattr(cells_mod, "available_cores", lambda: [0, 1, 2, 3, 4])
+    one = run.Cell("s", "CactoToy1D-v0", "cacto-bic", 0, suites.CellBudget(1, cores=2))
+    workers, slots = run.core_slots([one, one], workers=None)
+    assert workers == 2 and sorted(slots.get() for _ in range(2)) == [(0, 1), (2, 3)]  # disjoint, never core 4 twice
+    assert run.core_slots([one], workers=1)[0] == 1
+    unpinned = run.Cell("s", "CactoToy1D-v0", "cacto-bic", 0, suites.CellBudget(1))
+    assert run.core_slots([unpinned], workers=None) == (2, None)
+    with pytest.raises(SystemExit, match="6 cores"):
+        run.core_slots([run.Cell("s", "CactoToy1D-v0", "cacto-bic", 0, suites.CellBudget(1, cores=6))], None)
 
 
 # ---- aggregation on fixture results ------------------------------------------------------------------------------
