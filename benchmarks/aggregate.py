@@ -42,6 +42,7 @@ ORDER = (
     "sb3-sac",
     "torchrl-ppo",
     "torchrl-sac",
+    "cacto-bic-torchrl",
     "side push",
     "constant push",
     "naive",

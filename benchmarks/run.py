@@ -42,7 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks import cells, suites
-from benchmarks.suites import CACTO_ALGOS, REFERENCE_ALGOS, CellBudget
+from benchmarks.suites import CACTO_ALGOS, REFERENCE_ALGOS, TORCHRL_CACTO, CellBudget
 
 RESULTS = Path(__file__).resolve().parent / "results" / "runs"
 WORK = Path("out/run")
@@ -159,7 +159,12 @@ def _run_cacto(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dic
     from cacto_algo.training import train
 
     overrides = {k: tuple(v) if isinstance(v, list) else v for k, v in cell.overrides.items()}
-    config = CactoConfig.for_task(cell.task, cell.algorithm, max_minutes=cell.budget.minutes, **overrides)
+    algo = "cacto-bic" if cell.algorithm == TORCHRL_CACTO else cell.algorithm
+    config = CactoConfig.for_task(cell.task, algo, max_minutes=cell.budget.minutes, **overrides)
+    if cell.algorithm == TORCHRL_CACTO:
+        from cacto_algo.torchrl import trainer
+
+        train = trainer.train  # noqa: F811 -- the same loop, composed from the TorchRL components
     result = train(cell.task, config, seed=cell.seed, run_dir=work, resume=True, progress=False)
     rows, eval_seconds = [], 0.0
     for m in result.metrics:

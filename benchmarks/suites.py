@@ -4,18 +4,23 @@
 
 An algorithm is a CACTO configuration ("cacto-bic", "cacto-sl", "cacto"), a baseline of ``baselines.registry``
 ("brax-ppo", "sb3-sac", ...) or a reference row that needs no training ("naive" on any task, "constant push"
-and "side push" on navigation tasks; one cell each, the seed is ignored). Budgets are wall time of TRAINING
-(the runner's evaluations excluded for the baselines; CACTO's TO phases count, they are its data collection;
-CACTO's own per-iteration evaluation counts against its budget but not in the reported training time) and, for
-the baselines, an optional cap on env steps. Both the wall time and the samples (env steps for RL, TO problems
-for CACTO) are recorded at every checkpoint.
+and "side push" on navigation tasks; one cell each, the seed is ignored). "cacto-bic-torchrl" is CACTO-BIC built
+from the TorchRL components of ``cacto_algo.torchrl`` (the same config and evaluation as "cacto-bic").
+
+Budgets are wall time of TRAINING (the runner's evaluations excluded for the baselines; CACTO's TO phases count,
+they are its data collection; CACTO's own per-iteration evaluation counts against its budget but not in the reported
+training time) and, for the baselines, an optional cap on env steps. Both the wall time and the samples (env steps
+for RL, TO problems for CACTO) are recorded at every checkpoint.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
-CACTO_ALGOS = ("cacto-bic", "cacto-sl", "cacto")
+#: the CACTO family: the JAX path's three configurations, and CACTO-BIC composed from TorchRL components
+#: (``cacto_algo.torchrl``)
+TORCHRL_CACTO = "cacto-bic-torchrl"
+CACTO_ALGOS = ("cacto-bic", "cacto-sl", "cacto", TORCHRL_CACTO)
 REFERENCE_ALGOS = ("naive", "constant push", "side push")
 
 
@@ -87,7 +92,7 @@ SUITES: dict[str, Suite] = {
         Suite(
             name="pointmass-paper",
             tasks=("CactoPointMass-v0",),
-            algorithms=(*CACTO_ALGOS, *_ALL_RL, *REFERENCE_ALGOS),
+            algorithms=("cacto-bic", "cacto-sl", "cacto", *_ALL_RL, TORCHRL_CACTO, *REFERENCE_ALGOS),
             budgets={"*": CellBudget(minutes=5.0, checkpoints=8, cores=1)},
             description="CACTO-BIC Fig. 6 / CACTO-SL Fig. 10: every method as the warm-start provider of TO on the "
             "point mass's Hard Region grid, 5 minutes of training each on one CPU core of its own",
@@ -128,4 +133,4 @@ def get(name: str) -> Suite:
     return SUITES[name]
 
 
-__all__ = ["CellBudget", "Suite", "SUITES", "CACTO_ALGOS", "REFERENCE_ALGOS", "get"]
+__all__ = ["CellBudget", "Suite", "SUITES", "CACTO_ALGOS", "TORCHRL_CACTO", "REFERENCE_ALGOS", "get"]

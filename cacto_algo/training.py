@@ -127,7 +127,15 @@ def evaluate_policy(
     task: Task, params: Params, config: CactoConfig, nets: update.Networks, evalset: EvalSet
 ) -> tuple[dict, evaluate.WarmStartResult]:
     """The actor's row (TO from its warm starts, scored) next to the reference rows, and the raw result."""
-    policy = networks.make_policy(config.network, nets.actor, nets.normalizer)
+    return evaluate_actor(
+        task, params, config, networks.make_policy(config.network, nets.actor, nets.normalizer), evalset
+    )
+
+
+def evaluate_actor(
+    task: Task, params: Params, config: CactoConfig, policy, evalset: EvalSet
+) -> tuple[dict, evaluate.WarmStartResult]:
+    """:func:`evaluate_policy` for any batched JAX policy (observations [B, obs_dim] -> actions [B, m])."""
     ilqr = evaluate.default_config(task, compact=config.to_compaction)
     result = evaluate.warmstart_costs(task, policy, evalset.x0s, params, config=ilqr)
     row = dataclasses.asdict(evaluate.score(result, evalset.reference))
@@ -467,5 +475,6 @@ __all__ = [
     "init_state",
     "evaluation_set",
     "evaluate_policy",
+    "evaluate_actor",
     "load_run",
 ]

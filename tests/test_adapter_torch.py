@@ -82,6 +82,49 @@ def test_values_and_gradients_match_jax(task_id):
             np.testing.assert_allclose(got.numpy(), want, rtol=1e-4, atol=1e-5 * scale, err_msg=f"{name} d/d{arg}")
 
 
+@pytest.mark.parametrize("task_id", TASK_IDS)
+def test_observation_and_action_hooks_match_jax(task_id):
+    """observation (value, VJP), its Jacobian and action_to_control equal JAX's own functions."""
+    from cacto_envs import functional
+
+    tt = TorchTask(task_id)
+    task, params = tt.task, tt.params
+    x_np, _ = _points(task, params, seed=2)
+    a_np = np.random.default_rng(2).uniform(-0.95, 0.95, size=(B, task.control_dim)).astype(np.float32)
+    w = np.random.default_rng(3).normal(size=(B, task.observation_dim)).astype(np.float32)
+
+    def jax_ref(x, a):
+        obs_fn = lambda x: jax.vmap(task.observation, in_axes=(0, None))(x, params)  # noqa: E731
+        ctrl_fn = lambda a: jax.vmap(lambda a: functional.action_to_control(task, params, a))(a)  # noqa: E731
+        return (
+            obs_fn(x),
+            jax.grad(lambda x: jnp.sum(w * obs_fn(x)))(x),
+            jax.vmap(jax.jacfwd(task.observation), in_axes=(0, None))(x, params),
+            ctrl_fn(a),
+            jax.grad(lambda a: jnp.sum(ctrl_fn(a) ** 2))(a),
+        )
+
+    obs_ref, gx_ref, jac_ref, u_ref, ga_ref = jax.device_get(jax.jit(jax_ref)(x_np, a_np))
+    x = torch.tensor(x_np, requires_grad=True)
+    obs = tt.observation(x)
+    assert obs.shape == (B, task.observation_dim) and obs.dtype == torch.float32
+    np.testing.assert_allclose(obs.detach().numpy(), obs_ref, rtol=1e-5, atol=1e-5)
+    (obs * torch.from_numpy(w)).sum().backward()
+    np.testing.assert_allclose(x.grad.numpy(), gx_ref, rtol=1e-4, atol=1e-5)
+    jac = tt.observation_jacobian(x)
+    assert jac.shape == (B, task.observation_dim, task.state_dim) and not jac.requires_grad
+    np.testing.assert_allclose(jac.numpy(), jac_ref, rtol=1e-5, atol=1e-6)
+    # the Jacobian is the VJP's matrix: J^T w equals the gradient above
+    np.testing.assert_allclose(torch.einsum("bon,bo->bn", jac, torch.from_numpy(w)).numpy(), gx_ref, atol=1e-5)
+    a = torch.tensor(a_np, requires_grad=True)
+    u = tt.action_to_control(a)
+    np.testing.assert_allclose(u.detach().numpy(), u_ref, rtol=1e-6, atol=1e-6)
+    (u**2).sum().backward()
+    np.testing.assert_allclose(a.grad.numpy(), ga_ref, rtol=1e-5, atol=1e-6)
+    with pytest.raises(ValueError, match=r"\[B, " + str(task.control_dim) + r"\]"):
+        tt.action_to_control(torch.zeros(B, task.control_dim + 1))
+
+
 @pytest.mark.parametrize("task_id", ["CactoPointMass-v0", THIRD_PARTY_ID])
 def test_gradcheck_float64(task_id):
     x64_before = jax.config.jax_enable_x64
@@ -92,6 +135,9 @@ def test_gradcheck_float64(task_id):
     assert torch.autograd.gradcheck(tt.dynamics, (x, u))
     assert torch.autograd.gradcheck(tt.running_cost, (x, u))
     assert torch.autograd.gradcheck(tt.terminal_cost, (x,))
+    assert torch.autograd.gradcheck(tt.observation, (x,))
+    a = torch.tensor(np.random.default_rng(1).uniform(-0.9, 0.9, size=u_np.shape), requires_grad=True)
+    assert torch.autograd.gradcheck(tt.action_to_control, (a,))
     # float64 for real: the values equal JAX's float64 values (x64 scoped here too), not float32 ones
     out = tt.dynamics(x, u)
     assert out.dtype == torch.float64

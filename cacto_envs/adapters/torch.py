@@ -1,5 +1,5 @@
-"""Torch views of a Task's hooks: batched ``dynamics``, ``running_cost`` and ``terminal_cost`` that torch autograd
-differentiates, computed by the task's own JAX functions through DLPack.
+"""Torch views of a Task's hooks: batched ``dynamics``, ``running_cost``, ``terminal_cost``, ``observation`` and
+``action_to_control`` that torch autograd differentiates, computed by the task's own JAX functions through DLPack.
 
 No maths here: the JAX hook is the only definition. The forward pass calls the jitted, vmapped hook; the backward
 pass calls its jitted VJP (``jax.vjp``); tensors cross between torch and JAX through DLPack.
@@ -12,6 +12,8 @@ API::
     x_next = tt.dynamics(x, u)              # x [B, n], u [B, m] -> [B, n]
     l = tt.running_cost(x, u)               # [B]
     l_T = tt.terminal_cost(x)               # [B]
+    obs = tt.observation(x)                 # [B, obs_dim]   (and tt.observation_jacobian(x): [B, obs_dim, n])
+    u = tt.action_to_control(a)             # Gymnasium actions [B, m] in [-1, 1] -> physical controls
     (l.sum() + l_T.sum()).backward()        # x.grad, u.grad from jax.vjp
 
 Inputs are 2-D torch tensors, float32 or float64 (both arguments of one call the same dtype and device), physical
@@ -69,6 +71,7 @@ import jax
 import jax.numpy as jnp
 import torch
 
+from cacto_envs import functional
 from cacto_envs.registry import make_task
 from cacto_envs.task import Params, Task
 
@@ -112,6 +115,9 @@ def _task_hooks(task: Task) -> dict[str, _Hook]:
         "dynamics": _batched(task.dynamics),
         "running_cost": _batched(task.running_cost),
         "terminal_cost": _batched(task.terminal_cost),
+        "observation": _batched(task.observation),
+        "observation_jacobian": _batched(lambda x, params: jax.jacfwd(task.observation)(x, params)),
+        "action_to_control": _batched(lambda a, params: functional.action_to_control(task, params, a)),
     }
 
 
@@ -210,7 +216,8 @@ class _FirstOrderOnly(torch.autograd.Function):
 
 
 class TorchTask:
-    """A cacto Task's ``dynamics``, ``running_cost`` and ``terminal_cost`` as batched, differentiable torch functions.
+    """A cacto Task's hooks (``dynamics``, ``running_cost``, ``terminal_cost``, ``observation``, ``action_to_control``)
+    as batched, differentiable torch functions.
 
     Args:
       task: a registered id or a Task instance.
@@ -286,13 +293,55 @@ class TorchTask:
         """
         return self._apply("terminal_cost", x=(x, self.task.state_dim))
 
+    def observation(self, x: torch.Tensor) -> torch.Tensor:
+        """The observations the policy and the critic see, ``task.observation`` row by row.
+
+        Args:
+          x: states [B, n], float32 or float64.
+
+        Returns:
+          obs [B, obs_dim], differentiable with respect to ``x``.
+        """
+        return self._apply("observation", x=(x, self.task.state_dim))
+
+    def observation_jacobian(self, x: torch.Tensor) -> torch.Tensor:
+        """d observation / d x row by row (``jax.jacfwd`` of ``task.observation``), a constant for torch autograd.
+
+        With it, the gradient of a function of the observation with respect to the state is
+        ``J^T grad_obs`` in torch alone, which torch can differentiate again (the Sobolev critic loss does).
+
+        Args:
+          x: states [B, n], float32 or float64.
+
+        Returns:
+          J [B, obs_dim, n] (no gradient flows through it).
+        """
+        with torch.no_grad():
+            return self._apply("observation_jacobian", x=(x, self.task.state_dim))
+
+    def action_to_control(self, action: torch.Tensor) -> torch.Tensor:
+        """Gymnasium actions in [-1, 1]^m (clipped) to physical controls, ``functional.action_to_control``.
+
+        Args:
+          action: [B, m], float32 or float64.
+
+        Returns:
+          u [B, m], differentiable with respect to ``action`` (zero gradient where the action was clipped).
+        """
+        return self._apply("action_to_control", action=(action, self.task.control_dim))
+
     # ---- plumbing --------------------------------------------------------------------------------------
     def _apply(self, hook: str, **named: tuple[torch.Tensor, int]) -> torch.Tensor:
         tensors, device = self._check(hook, named)
         dtype = tensors[0].dtype
         call = _Call(self._hooks[hook], self._params_for(dtype, device), _X64[dtype])
         out = _HookFunction.apply(call, *tensors)
-        per_row = (self.task.state_dim,) if hook == "dynamics" else ()
+        per_row = {
+            "dynamics": (self.task.state_dim,),
+            "observation": (self.task.observation_dim,),
+            "observation_jacobian": (self.task.observation_dim, self.task.state_dim),
+            "action_to_control": (self.task.control_dim,),
+        }.get(hook, ())
         if tuple(out.shape[1:]) != per_row:  # a task breaking the contract; say so here, not in a later broadcast
             raise ValueError(
                 f"TorchTask({self.task.id!r}).{hook}: task.{hook} returns shape {tuple(out.shape[1:])} per row, "

@@ -1,0 +1,218 @@
+"""A trajectory-optimization collector: CACTO's TO phase as an iterable of TensorDicts, like TorchRL's collectors.
+
+    collector = TrajOptCollector("CactoPointMass-v0", policy, config, std_critic=std, seed=0)
+    for data in collector:            # one TO phase per item
+        replay_buffer.extend(data)    # a torchrl.data.ReplayBuffer over a LazyTensorStorage
+        ...                           # update phase
+
+Each item is one TO phase (reference/algorithm.md, steps 1 and 2; the JAX path is ``cacto_algo.training``):
+  1. start states: N = ``config.to_problems`` uniform ones in the first phase, then N' = ``config.problems_at(i)``,
+     uniform or (``config.start_sampling == "biased"``, which needs ``std_critic``) the N' highest-variance of
+     ``oversampling`` N' feasible candidates (``cacto_algo.sampling.biased_start_states``, scored by the torch
+     std-critic);
+  2. warm starts: zero controls in the first phase (the naive warm start), then the policy's closed-loop rollout,
+     computed in torch through the task's own hooks (``TorchTask``): obs_k = observation(x_k),
+     a_k = clip(policy(obs_k), -1, 1), u_k = action_to_control(a_k), x_{k+1} = dynamics(x_k, u_k);
+  3. one batched iLQR solve (``cacto_algo.trajopt.solve_batch``) with the calibrated budget of the warm start;
+     unsuccessful solves are dropped;
+  4. the TD(n) samples of every kept solution (``cacto_algo.buffer.td_targets``) as a TensorDict of batch size
+     [S] with the keys of ``cacto_algo.torchrl.losses`` (state, observation, observation_jacobian, cost_to_go,
+     bootstrap_observation, bootstrap_state, done, value_gradient, terminal), float32 on ``device``.
+``last_phase`` describes the latest phase (batch, budget, success and capped rates, sampling, seconds).
+
+Randomness: the start states come from a JAX key derived from ``seed`` (split once per phase, as the JAX path
+does); ``state_dict`` / ``load_state_dict`` save and restore it with the phase counter, so a resumed run draws
+the same start states. The policy and std-critic are used in place (one process): ``update_policy_weights_`` is
+a no-op kept for TorchRL's collector interface.
+"""
+
+from __future__ import annotations
+
+import functools
+import time
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import torch
+from tensordict import TensorDict
+from tensordict.nn import TensorDictModule
+
+from cacto_algo import buffer as replay
+from cacto_algo import sampling
+from cacto_algo.config import CactoConfig, ILQRConfig
+from cacto_algo.trajopt import solve_batch
+from cacto_envs.adapters.torch import TorchTask
+from cacto_envs.task import Params, Task
+
+
+@functools.partial(jax.jit, static_argnames=("task", "n"))
+def _targets(task: Task, params: Params, xs, us, value_grad, n: int) -> dict:
+    """The TD(n) rows of every solution of a batch (B (T + 1) rows) with their observations and Jacobians."""
+    rows = jax.vmap(replay.td_targets, in_axes=(None, None, 0, 0, 0, None))(task, params, xs, us, value_grad, n)
+    flat = jax.tree_util.tree_map(lambda a: a.reshape((-1, *a.shape[2:])), rows)
+    obs = jax.vmap(task.observation, in_axes=(0, None))
+    return {
+        "state": flat.x,
+        "observation": obs(flat.x, params),
+        "observation_jacobian": jax.vmap(jax.jacfwd(task.observation), in_axes=(0, None))(flat.x, params),
+        "cost_to_go": flat.cost_to_go[:, None],
+        "bootstrap_state": flat.x_boot,
+        "bootstrap_observation": obs(flat.x_boot, params),
+        "done": flat.done[:, None],
+        "value_gradient": flat.value_grad,
+        "terminal": flat.terminal[:, None],
+    }
+
+
+class TrajOptCollector:
+    """CACTO's TO phase as an iterable (see the module docstring).
+
+    Args:
+      task: a registered id, a Task or a :class:`~cacto_envs.adapters.torch.TorchTask`.
+      policy: observation -> action in [-1, 1]^m (a TensorDictModule, e.g. ``modules.actor_module(...)``); its
+        in_key is read from it. Used from the second phase on.
+      config: the CactoConfig (to_problems, reduced_fraction, start_sampling, oversampling, to_budget,
+        to_compaction, td_n).
+      std_critic: observation -> log-variance (a TensorDictModule); required when ``config.start_sampling`` is
+        "biased".
+      seed: the seed of the start states.
+      total_phases: stop after this many phases (None: iterate until the caller stops).
+      device: where the yielded TensorDicts live.
+      params: task params (default ``task.default_params()``).
+    """
+
+    def __init__(
+        self,
+        task: TorchTask | Task | str,
+        policy: TensorDictModule,
+        config: CactoConfig,
+        *,
+        std_critic: TensorDictModule | None = None,
+        seed: int = 0,
+        total_phases: int | None = None,
+        device: torch.device | str = "cpu",
+        params: Params | None = None,
+    ):
+        self.torch_task = task if isinstance(task, TorchTask) else TorchTask(task, params)
+        self.task = self.torch_task.task
+        self.params = self.torch_task.params if params is None else params
+        if config.start_sampling == "biased" and std_critic is None:
+            raise ValueError("start_sampling='biased' needs a std_critic module")
+        if total_phases is not None and total_phases < 1:
+            raise ValueError(f"total_phases must be >= 1 or None, got {total_phases}")
+        if not isinstance(seed, int) or seed < 0:
+            raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+        self.policy, self.std_critic, self.config = policy, std_critic, config
+        self.total_phases, self.device = total_phases, torch.device(device)
+        self.phase = 0
+        self.key = jax.random.PRNGKey(seed)
+        self.last_phase: dict = {}
+
+    # ---- TorchRL's collector interface --------------------------------------------------------------------
+    def __iter__(self):
+        while self.total_phases is None or self.phase < self.total_phases:
+            yield self.next()
+
+    def __len__(self) -> int:
+        if self.total_phases is None:
+            raise TypeError("an unbounded TrajOptCollector has no length")
+        return self.total_phases
+
+    def set_seed(self, seed: int, static_seed: bool = False) -> int:
+        """Reseed the start states; returns the seed (TorchRL's signature)."""
+        self.key = jax.random.PRNGKey(seed)
+        return seed
+
+    def update_policy_weights_(self, *args, **kwargs) -> None:
+        """No-op: the collector uses the policy module in place."""
+
+    def shutdown(self) -> None:
+        """Nothing to release (no worker processes)."""
+
+    def state_dict(self) -> dict:
+        return {"phase": self.phase, "key": np.asarray(jax.random.key_data(self.key) if _typed(self.key) else self.key)}
+
+    def load_state_dict(self, state: dict) -> None:
+        self.phase = int(state["phase"])
+        self.key = jnp.asarray(np.asarray(state["key"]), jnp.uint32)
+
+    # ---- one TO phase -----------------------------------------------------------------------------------------
+    def policy_controls(self, x0s: torch.Tensor) -> torch.Tensor:
+        """The policy's closed-loop rollout from ``x0s`` [B, n] (float32 torch): the physical controls [B, T, m]."""
+        tt, key = self.torch_task, self.policy.in_keys[0]
+        out_key = self.policy.out_keys[0]
+        x, us = x0s, []
+        with torch.no_grad():
+            for _ in range(self.task.horizon):
+                td = TensorDict({key: tt.observation(x)}, batch_size=x.shape[:1])
+                action = self.policy(td).get(out_key).clamp(-1.0, 1.0)
+                u = tt.action_to_control(action)
+                us.append(u)
+                x = tt.dynamics(x, u)
+        return torch.stack(us, dim=1)
+
+    def _log_variance(self, xs: jax.Array) -> np.ndarray:
+        obs = self.torch_task.observation(torch.as_tensor(np.asarray(xs, np.float32)))
+        with torch.no_grad():
+            td = TensorDict({self.std_critic.in_keys[0]: obs}, batch_size=obs.shape[:1])
+            return self.std_critic(td).get(self.std_critic.out_keys[0]).reshape(-1).numpy()
+
+    def next(self) -> TensorDict:
+        """Run one TO phase and return its samples (see the module docstring)."""
+        t0 = time.perf_counter()
+        i, config, task, params = self.phase, self.config, self.task, self.params
+        self.key, k_starts = jax.random.split(self.key)
+        n = config.problems_at(i)
+        pick = None
+        if i > 0 and config.start_sampling == "biased":
+            pick = sampling.biased_start_states(task, params, k_starts, n, config.oversampling, self._log_variance)
+            x0s = jnp.asarray(pick.selected, jnp.float32)
+        else:
+            x0s = sampling.uniform_start_states(task, params, k_starts, n)
+        if i == 0:
+            warm, us_init = "naive", None
+        else:
+            warm = "actor"
+            us_init = jnp.asarray(self.policy_controls(torch.as_tensor(np.asarray(x0s, np.float32))).numpy())
+        budget = warm if config.to_budget == "calibrated" else "naive"
+        ilqr = ILQRConfig.for_task(task.id, warm_start=budget, compact=config.to_compaction)
+        sol = solve_batch(task, x0s, us_init, params=params, config=ilqr)
+        keep = np.asarray(sol.success)
+        rows = jax.device_get(_targets(task, params, sol.xs, sol.us, sol.value_grad, n=config.td_n))
+        mask = np.repeat(keep, task.horizon + 1)
+        data = TensorDict(
+            {
+                k: torch.as_tensor(np.ascontiguousarray(v[mask]), device=self.device).to(
+                    torch.bool if v.dtype == bool else torch.float32
+                )
+                for k, v in rows.items()
+            },
+            batch_size=[int(mask.sum())],
+            device=self.device,
+        )
+        self.last_phase = {
+            "phase": i,
+            "to_batch": int(keep.size),
+            "to_kept": int(keep.sum()),
+            "to_success_rate": float(keep.mean()),
+            "to_warm_start": warm,
+            "to_start_sampling": "biased" if pick is not None else "uniform",
+            "to_max_iter": ilqr.max_iter,
+            "to_capped_rate": float(np.mean(~np.asarray(sol.converged))),
+            "to_mean_iterations": float(np.mean(np.asarray(sol.iterations))),
+            "to_mean_cost": float(np.mean(np.asarray(sol.cost)[keep])) if keep.any() else None,
+            "to_seconds": time.perf_counter() - t0,
+        }
+        if pick is not None:
+            self.last_phase["bic_selected_log_variance"] = float(np.mean(pick.selected_log_variance))
+            self.last_phase["bic_candidates_log_variance"] = float(np.mean(pick.log_variance[pick.feasible]))
+        self.phase += 1
+        return data
+
+
+def _typed(key) -> bool:
+    return jnp.issubdtype(key.dtype, jax.dtypes.prng_key)
+
+
+__all__ = ["TrajOptCollector"]
