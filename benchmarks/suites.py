@@ -101,8 +101,8 @@ SUITES: dict[str, Suite] = {
             name="reacher-standalone",
             tasks=("CactoReacher-v0",),
             algorithms=("cacto-bic", "brax-ppo", "sb3-ppo", "torchrl-ppo"),
-            budgets={"*": CellBudget(minutes=5.0, checkpoints=8, cores=1)},
-            description="CACTO-BIC Fig. 7: the policy alone (no TO) on the Reacher's evaluation set, 5 minutes of "
+            budgets={"*": CellBudget(minutes=4.0, checkpoints=8, cores=1)},
+            description="CACTO-BIC Fig. 7: the policy alone (no TO) on the Reacher's evaluation set, 4 minutes of "
             "training each on one CPU core of its own",
         ),
         Suite(
