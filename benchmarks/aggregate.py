@@ -105,6 +105,7 @@ def summarize(cells: list[dict]) -> list[dict]:
     for c in cells:
         groups.setdefault((c["suite"], c["task"], c["algorithm"]), []).append(c)
     side = {(s, t): g[0]["final"] for (s, t, a), g in groups.items() if a == "side push"}
+    best_ppo = _best_ppo(groups)
     out = []
     for (suite, task, algo), group in groups.items():
         finals = [c["final"] for c in group if c["final"]]
@@ -133,9 +134,29 @@ def summarize(cells: list[dict]) -> list[dict]:
                 },
                 "to_target_r": time_to(group, lambda r: _num(r["best_basin_rate"]) >= TARGET_R),
                 "to_beat_side_push": time_to(group, beats_side) if ref is not None else None,
+                "best_ppo": best_ppo.get((suite, task)),
+                "to_best_ppo_r": (
+                    time_to(group, lambda r, b=best_ppo[(suite, task)]: _num(r["best_basin_rate"]) >= b["r"])
+                    if (suite, task) in best_ppo
+                    else None
+                ),
             }
         )
     return out
+
+
+def _best_ppo(groups: dict) -> dict:
+    """Per (suite, task): the PPO baseline with the highest median final R, its R and its median training time."""
+    best: dict = {}
+    for (suite, task, algo), group in groups.items():
+        if group[0]["kind"] != "baseline" or not algo.endswith("ppo"):
+            continue
+        finals = [c["final"] for c in group if c["final"]]
+        r = quartiles(f["best_basin_rate"] for f in finals)[1]
+        if np.isfinite(r) and ((suite, task) not in best or r > best[(suite, task)]["r"]):
+            seconds = float(np.median([f["wall_seconds"] for f in finals]))
+            best[(suite, task)] = {"algorithm": algo, "r": float(r), "wall_seconds": seconds}
+    return best
 
 
 # ---- the leaderboard ------------------------------------------------------------------------------------------------
@@ -155,6 +176,16 @@ def _fmt_time(t: dict | None, samples: bool = False) -> str:
         return f"not reached ({t['reached']}/{t['of']})"
     value = f"{t['samples']:.0f}" if samples else f"{t['wall_seconds']:.0f} s"
     return value + ("" if t["reached"] == t["of"] else f" ({t['reached']}/{t['of']})")
+
+
+def _fmt_share(t: dict | None, ppo: dict | None) -> str:
+    """'44 s (15%)': the time to the best PPO's R and its share of that PPO's training time."""
+    if t is None or ppo is None:
+        return "n/a"
+    if t["wall_seconds"] is None:
+        return _fmt_time(t)
+    share = f" ({100.0 * t['wall_seconds'] / ppo['wall_seconds']:.0f}%)" if ppo["wall_seconds"] > 0 else ""
+    return _fmt_time(t) + share
 
 
 def _budget(s: dict) -> str:
@@ -190,10 +221,18 @@ def leaderboard(summaries: list[dict]) -> str:
         lines += [f"## {task} — suite `{suite}`", ""]
         if description:
             lines += [description + ".", ""]
+        ppo = rows[0].get("best_ppo")
+        if ppo is not None:
+            lines += [
+                f"'to best PPO's R': the training time to reach the final median R of the best PPO row "
+                f"({ppo['algorithm']}: R {ppo['r']:.2f} after {ppo['wall_seconds']:.0f} s of training), and that "
+                "time as a share of the PPO's.",
+                "",
+            ]
         lines += [
             f"| method | seeds | TO cost | R | G | alone | to R >= {TARGET_R} (time) | to R >= {TARGET_R} (samples) "
-            "| to beat side push | budget | device |",
-            "|---|---|---|---|---|---|---|---|---|---|---|",
+            "| to beat side push | to best PPO's R | budget | device |",
+            "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for s in sorted(rows, key=lambda r: _rank(r["algorithm"])):
             f = s["final"]
@@ -203,7 +242,9 @@ def leaderboard(summaries: list[dict]) -> str:
                 f"{_fmt(f['best_basin_rate'])} | {_fmt(f['gap_closed'])} | {_fmt(f['policy_alone_cost'])} | "
                 f"{'-' if ref else _fmt_time(s['to_target_r'])} | "
                 f"{'-' if ref else _fmt_time(s['to_target_r'], samples=True)} | "
-                f"{'-' if ref else _fmt_time(s['to_beat_side_push'])} | {_budget(s)} | {s['device']} |"
+                f"{'-' if ref else _fmt_time(s['to_beat_side_push'])} | "
+                f"{'-' if ref else _fmt_share(s.get('to_best_ppo_r'), s.get('best_ppo'))} | {_budget(s)} | "
+                f"{s['device']} |"
             )
         lines.append("")
     if not by_table:

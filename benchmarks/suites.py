@@ -84,6 +84,16 @@ class Suite:
         return hash(self.name)
 
 
+#: the smoke suite's CACTO runs: seconds long
+_TINY_CACTO = {
+    "to_problems": 16,
+    "total_updates": 20,
+    "updates_schedule": (10,),
+    "batch_size": 64,
+    "buffer_size": 4096,
+    "chunk": 10,
+}
+
 _ALL_RL = ("brax-ppo", "brax-sac", "sb3-ppo", "sb3-sac", "torchrl-ppo", "torchrl-sac")
 
 SUITES: dict[str, Suite] = {
@@ -108,19 +118,13 @@ SUITES: dict[str, Suite] = {
         Suite(
             name="smoke",
             tasks=("CactoToy1D-v0",),
-            algorithms=("naive", "cacto-bic", "sb3-ppo"),
+            algorithms=("naive", "cacto-bic", "sb3-ppo", TORCHRL_CACTO),
             budgets={"*": CellBudget(minutes=0.5, env_steps=400, checkpoints=2)},
             seeds=1,
             description="a seconds-long end-to-end run of the runner (tests)",
             overrides={
-                "cacto-bic": {
-                    "to_problems": 16,
-                    "total_updates": 20,
-                    "updates_schedule": (10,),
-                    "batch_size": 64,
-                    "buffer_size": 4096,
-                    "chunk": 10,
-                }
+                "cacto-bic": _TINY_CACTO,
+                TORCHRL_CACTO: _TINY_CACTO,
             },
         ),
     )

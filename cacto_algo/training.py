@@ -152,24 +152,38 @@ def _to_phase(task, params, config, state: TrainState, iteration: int):
       (solution, keep mask, new key, warm start, budget config, BiasedSample or None).
     """
     key, k_starts = jax.random.split(state.key)
-    n = config.problems_at(iteration)
-    pick = None
-    if iteration > 0 and config.start_sampling == "biased":
+    scores = None
+    if config.start_sampling == "biased" and iteration > 0:
         scores = sampling.std_critic_scores(config.network, state.nets, task, params)
-        pick = sampling.biased_start_states(task, params, k_starts, n, config.oversampling, scores)
-        x0s = jnp.asarray(pick.selected)
-    else:
-        x0s = sampling.uniform_start_states(task, params, k_starts, n)
-    if iteration == 0:
-        warm, us_init = "naive", None
-    else:
+    x0s, pick = phase_start_states(task, params, config, iteration, k_starts, scores)
+    warm, us_init = "naive", None
+    if iteration > 0:
         warm = "actor"
         policy = networks.make_policy(config.network, state.nets.actor, state.nets.normalizer)
         us_init = evaluate.policy_warm_starts(task, policy, x0s, params)
-    budget = warm if config.to_budget == "calibrated" else "naive"
-    ilqr = ILQRConfig.for_task(task.id, warm_start=budget, compact=config.to_compaction)
+    ilqr = phase_ilqr_config(task, config, warm)
     sol = solve_batch(task, x0s, us_init, params=params, config=ilqr)
     return sol, np.asarray(sol.success), key, warm, ilqr, pick
+
+
+def phase_start_states(task: Task, params: Params, config: CactoConfig, iteration: int, key: jax.Array, log_variance):
+    """The start states of TO phase ``iteration``: (x0s [N_i, n], BiasedSample or None).
+
+    N_i = ``config.problems_at(iteration)``; uniform in the first phase or without biased sampling, else the
+    N_i highest-variance feasible candidates by ``log_variance`` (states [M, n] -> s [M]; the std-critic's).
+    """
+    n = config.problems_at(iteration)
+    if iteration > 0 and config.start_sampling == "biased":
+        pick = sampling.biased_start_states(task, params, key, n, config.oversampling, log_variance)
+        return jnp.asarray(pick.selected), pick
+    return sampling.uniform_start_states(task, params, key, n), None
+
+
+def phase_ilqr_config(task: Task, config: CactoConfig, warm: str) -> ILQRConfig:
+    """The iLQR settings of a TO phase whose warm start is ``warm`` ("naive" or "actor"): the calibrated budget of
+    that warm start (``config.to_budget == "calibrated"``) or the naive one."""
+    budget = warm if config.to_budget == "calibrated" else "naive"
+    return ILQRConfig.for_task(task.id, warm_start=budget, compact=config.to_compaction)
 
 
 def _chunked(run, nets, buffer, key, params, config, task, total, on_chunk):
@@ -476,5 +490,7 @@ __all__ = [
     "evaluation_set",
     "evaluate_policy",
     "evaluate_actor",
+    "phase_start_states",
+    "phase_ilqr_config",
     "load_run",
 ]

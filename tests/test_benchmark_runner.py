@@ -17,8 +17,8 @@ def _cell_rows(cell):
 
 @pytest.mark.slow
 def test_smoke_suite_end_to_end_then_resumes_without_rerunning(tmp_path, monkeypatch):
-    """The smoke suite (a reference row, a tiny CACTO-BIC run, a tiny SB3 PPO run) in this process, ~40 s."""
-    _check_suite_run(tmp_path, monkeypatch, "smoke", ["naive", "cacto-bic", "sb3-ppo"])
+    """The smoke suite (a reference row, tiny CACTO-BIC runs of both paths, a tiny SB3 PPO run) in this process."""
+    _check_suite_run(tmp_path, monkeypatch, "smoke", ["naive", "cacto-bic", "sb3-ppo", "cacto-bic-torchrl"])
 
 
 def test_a_reference_row_and_a_baseline_end_to_end_then_resume(tmp_path, monkeypatch):
@@ -46,10 +46,11 @@ def _check_suite_run(tmp_path, monkeypatch, suite, algorithms):
             assert row["n"] == 64 and row["wall_seconds"] >= 0
     # the kinds of cell: a reference row (no training), CACTO (TO problems as samples), RL (env steps)
     assert by_algo["naive"]["kind"] == "reference" and len(by_algo["naive"]["curve"]) == 1
-    if "cacto-bic" in by_algo:
-        cacto = by_algo["cacto-bic"]
-        assert cacto["sample_unit"] == "TO problems" and cacto["config"]["algo"] == "cacto-bic"
-        assert [r["samples"] for r in cacto["curve"]] == [16, 20]  # N, then N' = N / 4
+    for algo in ("cacto-bic", "cacto-bic-torchrl"):
+        if algo in by_algo:
+            cacto = by_algo[algo]
+            assert cacto["sample_unit"] == "TO problems" and cacto["config"]["algo"] == "cacto-bic"
+            assert [r["samples"] for r in cacto["curve"]] == [16, 20]  # N, then N' = N / 4
     sb3 = by_algo["sb3-ppo"]
     assert sb3["sample_unit"] == "env steps" and json.dumps(sb3["config"])
     steps = [r["samples"] for r in sb3["curve"]]
@@ -204,10 +205,14 @@ def test_aggregation_medians_and_leaderboard(tmp_path):
     bic = summaries["cacto-bic"]
     assert bic["to_target_r"] == {"reached": 3, "of": 3, "wall_seconds": 40.0, "samples": 300.0}
     assert bic["to_beat_side_push"]["wall_seconds"] == 50.0  # G 0.99 > 0.98 only at the second row
+    # the best PPO row: sb3-ppo, final median R 0.7 after a median 21 s; cacto-bic gets there at 30, 40, 50 s
+    assert bic["best_ppo"] == {"algorithm": "sb3-ppo", "r": 0.7, "wall_seconds": 21.0}
+    assert bic["to_best_ppo_r"]["wall_seconds"] == 40.0
     text = aggregate.leaderboard(list(summaries.values()))
     assert text == aggregate.leaderboard(aggregate.summarize(aggregate.load_cells(results)))  # deterministic
     assert "| cacto-bic | 3 | -78.00 [-78.00, -78.00] | 0.92 [0.92, 0.92] |" in text
     assert "not reached (1/3)" in text and "| side push | - |" in text and "GENERATED" in text
+    assert "| 40 s (190%) |" in text and "(sb3-ppo: R 0.70 after 21 s of training)" in text
     lines = [line for line in text.splitlines() if line.startswith("| ")]
     assert [line.split(" | ")[0] for line in lines[1:]] == ["| cacto-bic", "| sb3-ppo", "| side push"]
     # --check: passes on the file it wrote, fails on an edited one

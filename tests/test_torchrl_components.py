@@ -29,6 +29,7 @@ from cacto_algo.torchrl import (
     trainer,
 )
 from cacto_envs.adapters.torch import TorchTask
+from tests import test_train
 
 #: the losses are used here without a target updater on purpose (the tests set the target weights by hand)
 pytestmark = pytest.mark.filterwarnings("ignore:No target network updater")
@@ -231,17 +232,8 @@ def test_set_keys_and_soft_update():
 
 # ---- the collector and the training loop ----------------------------------------------------------------------
 
-TINY = CactoConfig.for_task(
-    TASK_ID,
-    "cacto-bic",
-    total_updates=40,
-    updates_schedule=(20,),
-    batch_size=64,
-    to_problems=16,
-    chunk=10,
-    buffer_size=4096,
-    network=NET,
-)
+#: the JAX path's tiny CACTO-BIC run (N = 16 then N' = 4 biased, 2 x 20 updates, 16-wide networks)
+TINY = test_train.CONFIG
 
 
 def test_collector_yields_the_targets_with_keys_shapes_and_dtypes():

@@ -8,8 +8,8 @@
 Each item is one TO phase (reference/algorithm.md, steps 1 and 2; the JAX path is ``cacto_algo.training``):
   1. start states: N = ``config.to_problems`` uniform ones in the first phase, then N' = ``config.problems_at(i)``,
      uniform or (``config.start_sampling == "biased"``, which needs ``std_critic``) the N' highest-variance of
-     ``oversampling`` N' feasible candidates (``cacto_algo.sampling.biased_start_states``, scored by the torch
-     std-critic);
+     ``oversampling`` N' feasible candidates (``cacto_algo.training.phase_start_states``, the JAX path's own
+     draw, scored by the torch std-critic);
   2. warm starts: zero controls in the first phase (the naive warm start), then the policy's closed-loop rollout,
      computed in torch through the task's own hooks (``TorchTask``): obs_k = observation(x_k),
      a_k = clip(policy(obs_k), -1, 1), u_k = action_to_control(a_k), x_{k+1} = dynamics(x_k, u_k);
@@ -39,8 +39,8 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from cacto_algo import buffer as replay
-from cacto_algo import sampling
-from cacto_algo.config import CactoConfig, ILQRConfig
+from cacto_algo import training
+from cacto_algo.config import CactoConfig
 from cacto_algo.trajopt import solve_batch
 from cacto_envs.adapters.torch import TorchTask
 from cacto_envs.task import Params, Task
@@ -163,20 +163,12 @@ class TrajOptCollector:
         t0 = time.perf_counter()
         i, config, task, params = self.phase, self.config, self.task, self.params
         self.key, k_starts = jax.random.split(self.key)
-        n = config.problems_at(i)
-        pick = None
-        if i > 0 and config.start_sampling == "biased":
-            pick = sampling.biased_start_states(task, params, k_starts, n, config.oversampling, self._log_variance)
-            x0s = jnp.asarray(pick.selected, jnp.float32)
-        else:
-            x0s = sampling.uniform_start_states(task, params, k_starts, n)
-        if i == 0:
-            warm, us_init = "naive", None
-        else:
+        x0s, pick = training.phase_start_states(task, params, config, i, k_starts, self._log_variance)
+        warm, us_init = "naive", None
+        if i > 0:
             warm = "actor"
             us_init = jnp.asarray(self.policy_controls(torch.as_tensor(np.asarray(x0s, np.float32))).numpy())
-        budget = warm if config.to_budget == "calibrated" else "naive"
-        ilqr = ILQRConfig.for_task(task.id, warm_start=budget, compact=config.to_compaction)
+        ilqr = training.phase_ilqr_config(task, config, warm)
         sol = solve_batch(task, x0s, us_init, params=params, config=ilqr)
         keep = np.asarray(sol.success)
         rows = jax.device_get(_targets(task, params, sol.xs, sol.us, sol.value_grad, n=config.td_n))
