@@ -221,6 +221,9 @@ def leaderboard(summaries: list[dict]) -> str:
         lines += [f"## {task} — suite `{suite}`", ""]
         if description:
             lines += [description + ".", ""]
+        if not any(np.isfinite(r["final"]["best_basin_rate"][1]) for r in rows):
+            lines += _standalone_table(rows)
+            continue
         ppo = rows[0].get("best_ppo")
         if ppo is not None:
             lines += [
@@ -250,6 +253,24 @@ def leaderboard(summaries: list[dict]) -> str:
     if not by_table:
         lines += ["No results yet: run `python -m benchmarks.run --suite pointmass-paper`.", ""]
     return "\n".join(lines)
+
+
+def _standalone_table(rows: list[dict]) -> list[str]:
+    """A table for an evaluation set without a reference optimum (no R, G): the policy alone, and TO from it."""
+    lines = [
+        "Scored by the policy's own mean episode cost on the evaluation set ('alone', lower is better) and by the mean "
+        "cost of TO warm-started by it (no reference optimum here, so no R or G).",
+        "",
+        "| method | seeds | alone | TO cost | budget | device |",
+        "|---|---|---|---|---|---|",
+    ]
+    for s in sorted(rows, key=lambda r: _rank(r["algorithm"])):
+        f, ref = s["final"], s["kind"] == "reference"
+        lines.append(
+            f"| {s['algorithm']} | {'-' if ref else s['seeds']} | {_fmt(f['policy_alone_cost'])} | "
+            f"{_fmt(f['mean_cost'])} | {_budget(s)} | {s['device']} |"
+        )
+    return [*lines, ""]
 
 
 # ---- plots ---------------------------------------------------------------------------------------------------------

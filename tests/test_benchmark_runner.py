@@ -190,6 +190,15 @@ def _write_fixture(results):
         path.write_text(json.dumps(c))
 
 
+def test_a_task_without_a_reference_gets_the_standalone_table():
+    rows = [_row(10, 100, None, None, 6.0), _row(20, 200, None, None, 5.5)]
+    cells = [{**_fixture_cell("cacto-bic", seed, rows, kind="cacto"), "task": "CactoReacher-v0"} for seed in (0, 1)]
+    text = aggregate.leaderboard(aggregate.summarize(cells))
+    assert "| method | seeds | alone | TO cost | budget | device |" in text
+    assert "| cacto-bic | 2 | 15.50 [15.50, 15.50] | 5.50 [5.50, 5.50] |" in text
+    assert "best-basin" not in text.split("## CactoReacher-v0")[1] and "| R |" not in text
+
+
 def test_aggregation_medians_and_leaderboard(tmp_path):
     results = tmp_path / "runs"
     _write_fixture(results)
