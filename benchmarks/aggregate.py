@@ -285,7 +285,8 @@ def _hold(curve: list[dict], key: str, x_key: str, grid: np.ndarray) -> np.ndarr
 
 
 def plot(cells: list[dict], out_dir: Path = PLOTS) -> list[Path]:
-    """Per (suite, task): R, G and the TO cost against training wall time and against samples (median, quartiles)."""
+    """Per (suite, task): R, G and the TO cost (no reference optimum: the policy alone and the TO cost) against
+    training wall time and against samples (median, quartiles over seeds)."""
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
 
@@ -295,10 +296,18 @@ def plot(cells: list[dict], out_dir: Path = PLOTS) -> list[Path]:
         group = [c for c in cells if c["suite"] == suite and c["task"] == task]
         fig = Figure(figsize=(15, 8.5), dpi=80)
         FigureCanvasAgg(fig)
-        metrics = (("best_basin_rate", "best-basin rate R"), ("gap_closed", "gap closed G"), ("mean_cost", "TO cost"))
+        scored = any(np.isfinite(_num(r["best_basin_rate"])) for c in group for r in c["curve"])
+        if scored:
+            metrics = (
+                ("best_basin_rate", "best-basin rate R"),
+                ("gap_closed", "gap closed G"),
+                ("mean_cost", "TO cost"),
+            )
+        else:  # no reference optimum: the policy alone and TO from it
+            metrics = (("policy_alone_cost", "policy alone: mean episode cost"), ("mean_cost", "TO cost"))
         for row, x_key in enumerate(("wall_seconds", "samples")):
             for col, (key, label) in enumerate(metrics):
-                ax = fig.add_subplot(2, 3, 3 * row + col + 1)
+                ax = fig.add_subplot(2, len(metrics), len(metrics) * row + col + 1)
                 for algo in sorted({c["algorithm"] for c in group}, key=_rank):
                     mine = [c for c in group if c["algorithm"] == algo and c["curve"]]
                     if not mine:

@@ -134,7 +134,7 @@ class CactoCritic(_Normalized):
 
     def _act(self, z: torch.Tensor) -> torch.Tensor:
         if self.activation == "siren":
-            return torch.sin(self.omega0 * z)
+            return torch.sin(z if self.omega0 == 1.0 else self.omega0 * z)
         return torch.relu(z) if self.activation == "relu" else nn.functional.elu(z)
 
     def forward(self, observation: torch.Tensor) -> torch.Tensor:

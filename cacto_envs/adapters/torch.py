@@ -244,6 +244,13 @@ class TorchTask:
         self._default_params = params is None
         self.params = task.default_params() if params is None else params
         self._hooks = _task_hooks(task)
+        obs_dim = task.observation_dim  # a property that traces the hook: read once, not per call
+        self._per_row = {
+            "dynamics": (task.state_dim,),
+            "observation": (obs_dim,),
+            "observation_jacobian": (obs_dim, task.state_dim),
+            "action_to_control": (task.control_dim,),
+        }
         self._converted: dict[tuple[torch.dtype, jax.Device], Params] = {}
 
     @property
@@ -336,12 +343,7 @@ class TorchTask:
         dtype = tensors[0].dtype
         call = _Call(self._hooks[hook], self._params_for(dtype, device), _X64[dtype])
         out = _HookFunction.apply(call, *tensors)
-        per_row = {
-            "dynamics": (self.task.state_dim,),
-            "observation": (self.task.observation_dim,),
-            "observation_jacobian": (self.task.observation_dim, self.task.state_dim),
-            "action_to_control": (self.task.control_dim,),
-        }.get(hook, ())
+        per_row = self._per_row.get(hook, ())
         if tuple(out.shape[1:]) != per_row:  # a task breaking the contract; say so here, not in a later broadcast
             raise ValueError(
                 f"TorchTask({self.task.id!r}).{hook}: task.{hook} returns shape {tuple(out.shape[1:])} per row, "
