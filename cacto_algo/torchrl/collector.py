@@ -18,7 +18,9 @@ Each item is one TO phase (reference/algorithm.md, steps 1 and 2; the JAX path i
   4. the TD(n) samples of every kept solution (``cacto_algo.buffer.td_targets``) as a TensorDict of batch size
      [S] with the keys of ``cacto_algo.torchrl.losses`` (state, observation, observation_jacobian, cost_to_go,
      bootstrap_observation, bootstrap_state, done, value_gradient, terminal), float32 on ``device``.
-``last_phase`` describes the latest phase (batch, budget, success and capped rates, sampling, seconds).
+A phase whose every solve failed yields an empty TensorDict (batch size [0]; a TorchRL ReplayBuffer refuses to
+extend by it, so skip it). ``last_phase`` describes the latest phase (batch, budget, success and capped rates,
+sampling, seconds).
 
 Randomness: the start states come from a JAX key derived from ``seed`` (split once per phase, as the JAX path
 does); ``state_dict`` / ``load_state_dict`` save and restore it with the phase counter, so a resumed run draws

@@ -276,7 +276,13 @@ def train(
         while prog["updates"] < config.total_updates:
             i = prog["iteration"]
             data = c.collector.next()
-            c.buffer.extend(data)
+            if data.batch_size[0] > 0:  # a phase whose every solve failed adds nothing
+                c.buffer.extend(data)
+            if len(c.buffer) == 0:
+                raise RuntimeError(
+                    f"{task_id}: no TO solve has succeeded yet (phase {i}: 0 of {c.collector.last_phase['to_batch']}),"
+                    " so there is nothing to train on; raise the iLQR budget or check the task's cost bound"
+                )
             phase = c.collector.last_phase
             k_i = min(config.updates_at(i), config.total_updates - prog["updates"])
             t_upd, rows, stopped = time.perf_counter(), [], False
