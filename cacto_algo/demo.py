@@ -27,7 +27,6 @@ def cmd_demo(args: argparse.Namespace) -> int:
     """Roll out each task with zero and with random controls from the same sampled starts (the JAX hooks,
     vmapped), print the mean TO objective of each, and draw the trajectories in one figure."""
     import jax
-    import jax.numpy as jnp
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from tqdm import tqdm
@@ -50,7 +49,7 @@ def cmd_demo(args: argparse.Namespace) -> int:
         key, k_start, k_u = jax.random.split(key, 3)
         x0s = jax.vmap(_sampler(task, params))(jax.random.split(k_start, args.starts))
         low, high = task.control_bounds(params)
-        zero = jnp.zeros((args.starts, task.horizon, task.control_dim))
+        zero = jax.vmap(task.naive_controls, in_axes=(0, None))(x0s, params)  # the naive warm start
         rand = jax.random.uniform(k_u, zero.shape, minval=low, maxval=high)
         start = time.perf_counter()
         rollouts = jax.jit(jax.vmap(functools.partial(functional.rollout, task, params)))

@@ -205,7 +205,7 @@ def solve_from_warm_starts(
     Args:
       task: any cacto task.
       x0s: start states [K, n] (their dtype is the working precision; float32 in the protocol).
-      us_init: warm starts [K, T, m] in physical units; None is the naive warm start (zero controls).
+      us_init: warm starts [K, T, m] in physical units; None is the naive warm start (``task.naive_controls``).
       params: task params (default ``task.default_params()``).
       config: iLQR settings; default :func:`default_config` (the naive p99 budget, the same for every row).
     """
@@ -214,7 +214,11 @@ def solve_from_warm_starts(
     config = default_config(task) if config is None else config
     x0s = _floating(x0s)
     shape_u = (x0s.shape[0], task.horizon, task.control_dim)
-    us_init = jnp.zeros(shape_u, x0s.dtype) if us_init is None else jnp.asarray(us_init, x0s.dtype)
+    if us_init is None:
+        us_init = jax.vmap(lambda x0: task.naive_controls(x0, params))(x0s)
+    us_init = jnp.asarray(us_init, x0s.dtype)
+    if us_init.shape != shape_u:
+        raise ValueError(f"us_init must have shape {list(shape_u)}, got {list(us_init.shape)}")
     warm_cost = np.asarray(_objectives(task, params, x0s, us_init))
     sol = solve_batch(task, x0s, us_init, params=params, config=config)
     return WarmStartResult(

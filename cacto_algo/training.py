@@ -6,7 +6,7 @@
 One iteration i (reference/algorithm.md, "The loop"):
   1. TO phase: N start states from ``task.sample_initial_state`` in iteration 0, then N' = reduced_fraction * N
      (CACTO-BIC: N / 4), uniform or biased by the std-critic (sampling.py); warm starts from the actor's
-     closed-loop rollout (iteration 0: the naive warm start, zero controls); one ``solve_batch`` with the
+     closed-loop rollout (iteration 0: the naive warm start, ``task.naive_controls``); one ``solve_batch`` with the
      calibrated budget ``ILQRConfig.for_task(id, warm_start="naive" | "actor")``; unsuccessful solves are dropped
      and counted (the budget, the share of solves that hit it and the success rate go to the metrics row).
   2. Targets: the TD(n) samples of every kept solution go to the replay buffer (buffer.py).

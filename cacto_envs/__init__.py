@@ -8,13 +8,23 @@ task = cacto_envs.make_task("CactoPointMass-v0")  # the pure-JAX hooks
 
 from cacto_envs.registry import TaskSpec, list_tasks, make_task, register_task, task_spec
 from cacto_envs.task import Task
+from cacto_envs.tasks.aliengo import AlienGoPlanner, AlienGoPlannerMoving
 from cacto_envs.tasks.dubins_car import DubinsCar
 from cacto_envs.tasks.manipulator import Manipulator
 from cacto_envs.tasks.point_mass import PointMass, SingleIntegrator
 from cacto_envs.tasks.reacher import Reacher
 from cacto_envs.tasks.toy1d import Toy1D
 
-for _task in (PointMass, SingleIntegrator, Toy1D, DubinsCar, Manipulator, Reacher):
+for _task in (
+    PointMass,
+    SingleIntegrator,
+    Toy1D,
+    DubinsCar,
+    Manipulator,
+    Reacher,
+    AlienGoPlanner,
+    AlienGoPlannerMoving,
+):
     register_task(_task)
 del _task
 
@@ -31,4 +41,6 @@ __all__ = [
     "DubinsCar",
     "Manipulator",
     "Reacher",
+    "AlienGoPlanner",
+    "AlienGoPlannerMoving",
 ]

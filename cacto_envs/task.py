@@ -83,6 +83,13 @@ class Task(abc.ABC):
         del x, params
         return jnp.asarray(True)
 
+    def naive_controls(self, x0: jax.Array, params: Params) -> jax.Array:
+        """The naive warm start of TO from x0: the controls [T, m] a solver starts from when nothing better is
+        known (no policy, no heuristic). Default: zero controls. A task overrides it only where the zero rollout
+        is useless (the AlienGO planner: its LIPM diverges under zero controls, so it stands still instead)."""
+        del params
+        return jnp.zeros((self.horizon, self.control_dim), jnp.result_type(x0, float))
+
     def observation(self, x: jax.Array, params: Params) -> jax.Array:
         """What a policy sees of x. Default: x itself."""
         del params

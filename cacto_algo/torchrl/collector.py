@@ -10,8 +10,8 @@ Each item is one TO phase (reference/algorithm.md, steps 1 and 2; the JAX path i
      uniform or (``config.start_sampling == "biased"``, which needs ``std_critic``) the N' highest-variance of
      ``oversampling`` N' feasible candidates (``cacto_algo.training.phase_start_states``, the JAX path's own
      draw, scored by the torch std-critic);
-  2. warm starts: zero controls in the first phase (the naive warm start), then the policy's closed-loop rollout,
-     computed in torch through the task's own hooks (``TorchTask``): obs_k = observation(x_k),
+  2. warm starts: the naive warm start in the first phase (``task.naive_controls``), then the policy's closed-loop
+     rollout, computed in torch through the task's own hooks (``TorchTask``): obs_k = observation(x_k),
      a_k = clip(policy(obs_k), -1, 1), u_k = action_to_control(a_k), x_{k+1} = dynamics(x_k, u_k);
   3. one batched iLQR solve (``cacto_algo.trajopt.solve_batch``) with the calibrated budget of the warm start;
      unsuccessful solves are dropped;

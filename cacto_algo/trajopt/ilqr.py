@@ -282,7 +282,8 @@ def solve_batch(
     Args:
       task: any cacto task.
       x0s: start states [B, n]; their dtype is the working precision (float32, or float64 under x64).
-      us_init: warm starts [B, T, m] in physical units; None is the naive warm start (zero controls).
+      us_init: warm starts [B, T, m] in physical units; None is the naive warm start (``task.naive_controls``,
+        zero controls unless the task says otherwise).
       params: the task params shared by the batch; None means ``task.default_params()``.
       config: solver settings; None means ``ILQRConfig.for_task(task.id)`` (the calibrated budget).
 
@@ -299,7 +300,9 @@ def solve_batch(
         raise ValueError(f"x0s must have shape [B, {task.state_dim}], got {x0s.shape}")
     dtype, n_batch = x0s.dtype, x0s.shape[0]
     shape_u = (n_batch, task.horizon, task.control_dim)
-    us_init = jnp.zeros(shape_u, dtype) if us_init is None else jnp.asarray(us_init, dtype)
+    if us_init is None:
+        us_init = jax.vmap(lambda x0: task.naive_controls(x0, params))(x0s)
+    us_init = jnp.asarray(us_init, dtype)
     if us_init.shape != shape_u:
         raise ValueError(f"us_init must have shape {list(shape_u)}, got {list(us_init.shape)}")
     params = jax.tree_util.tree_map(

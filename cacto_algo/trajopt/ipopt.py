@@ -23,6 +23,7 @@ from typing import Any
 
 import casadi
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from cacto_envs import functional
@@ -74,7 +75,7 @@ class IpoptProblem:
     ubx: np.ndarray
 
     def solve(self, x0: Any, us_init: Any | None = None) -> IpoptSolution:
-        """Solve from x0 [n], warm-started by us_init [T, m] (None: zeros) and the states of its rollout.
+        """Solve from x0 [n], warm-started by us_init [T, m] (None: ``task.naive_controls``) and its rollout.
 
         With ``hard_bounds`` the warm start is first clipped into the bounds. Raises ValueError for a wrong
         shape, a non-finite input, or a warm start whose rollout diverges.
@@ -82,7 +83,10 @@ class IpoptProblem:
         task = self.task
         n, m, horizon = task.state_dim, task.control_dim, task.horizon
         x0 = _checked("x0", x0, (n,))
-        us_init = np.zeros((horizon, m)) if us_init is None else _checked("us_init", us_init, (horizon, m))
+        if us_init is None:
+            with jax.enable_x64(True):
+                us_init = np.asarray(task.naive_controls(jnp.asarray(x0), self.params))
+        us_init = _checked("us_init", us_init, (horizon, m))
         n_x = n * (horizon + 1)
         if self.hard_bounds:
             us_init = np.clip(us_init, self.lbx[n_x:].reshape(horizon, m), self.ubx[n_x:].reshape(horizon, m))
