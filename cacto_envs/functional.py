@@ -8,7 +8,8 @@ functions and only convert types. All functions are unbatched and jittable (``ta
   * The horizon end is a true end (terminated): the state is time-augmented, nothing is left to bootstrap.
   * Policy actions a live in [-1, 1]^m and map linearly to the physical bounds; out-of-range actions are clipped.
   * A non-finite next state (diverged dynamics) terminates the episode with ``diverged = True``; the state and
-    observation stay at the last finite state, so no NaN ever reaches a policy.
+    observation stay at the last finite state, so no NaN ever reaches a policy. So does a step whose cost is
+    beyond the float range; its reward is then minus the largest finite float, never -inf.
 """
 
 from __future__ import annotations
@@ -47,7 +48,8 @@ class StepResult:
       observation: ``task.observation`` of the new state.
       reward: -l(x_k, u_k), minus l_T(x_T) on the last step.
       terminated: True at the horizon end or when the dynamics diverged.
-      diverged: True when the dynamics returned a non-finite state (the state is then kept).
+      diverged: True when the dynamics returned a non-finite state (the state is then kept) or the cost
+        overflowed the float range.
       cost: l(x_k, u_k) (+ l_T on the last step), i.e. -reward.
     """
 
@@ -94,6 +96,11 @@ def step(task: Task, params: Params, state: EpisodeState, u: jax.Array) -> StepR
     at_end = k_next >= task.horizon
     cost = task.running_cost(x, u, params)
     cost = cost + jnp.where(at_end & ~diverged, task.terminal_cost(x_next, params), 0.0)
+    # A cost beyond the float range (an unstable system driven far out, e.g. the AlienGO planner's LIPM under
+    # random footsteps) is a divergence too: the episode ends, with the worst finite reward rather than -inf.
+    overflow = jnp.logical_not(jnp.isfinite(cost))
+    cost = jnp.where(overflow, jnp.finfo(jnp.result_type(cost)).max, cost)
+    diverged = diverged | overflow
     new_state = EpisodeState(x=x_next, step=k_next, key=state.key)
     return StepResult(
         state=new_state,

@@ -82,16 +82,23 @@ def test_sum_of_rewards_equals_minus_objective(task_id):
         x0 = jnp.asarray(env.unwrapped.state)
         actions = np.random.default_rng(seed).uniform(-1.2, 1.2, size=(task.horizon, task.control_dim))
         actions = actions.astype(np.float32)
-        total = 0.0
+        total, infos = 0.0, []
         for a in actions:
-            _, reward, terminated, _, _ = env.step(a)
+            _, reward, terminated, _, info = env.step(a)
             total += reward
-        assert terminated
+            infos.append(info)
+            if terminated:
+                break
+        assert terminated and len(infos) <= task.horizon
         us = jax.vmap(lambda a: functional.action_to_control(task, params, a))(jnp.asarray(actions))
         with jax.enable_x64(True):  # the reference objective in float64
             p64 = task.default_params()
             J = float(functional.objective(task, p64, jnp.asarray(x0, jnp.float64), jnp.asarray(us, jnp.float64)))
-        np.testing.assert_allclose(total, -J, rtol=1e-4, atol=1e-4)
+        if abs(J) < 0.1 * float(np.finfo(np.float32).max):
+            assert len(infos) == task.horizon and not any(i["diverged"] for i in infos)
+            np.testing.assert_allclose(total, -J, rtol=1e-4, atol=1e-4)
+        else:  # an unstable task driven out of float32's range: the env ends the episode as diverged, finite
+            assert infos[-1]["diverged"] and np.isfinite(total), (task_id, J)
 
 
 @pytest.mark.parametrize("task_id", TASK_IDS)

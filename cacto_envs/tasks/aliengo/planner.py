@@ -160,6 +160,7 @@ class AlienGoPlanner(Task):
     dt: float = 1.0  # one phase; the physical duration is a control (u5)
     #: v1: the target and the obstacle move at constant velocities drawn at reset
     moving: bool = False
+    target_spread: float = 0.25  # v1: target start ~ c* + U(+-target_spread)^2 [m]
     target_speed: float = 0.1  # v1: target velocity ~ U(+-target_speed)^2 [m/s]
     obstacle_speed: float = 0.2  # v1: obstacle velocity ~ U(+-obstacle_speed)^2 [m/s]
     nominal_cop: float = 0.5  # alpha = u4 + nominal_cop
@@ -267,7 +268,7 @@ class AlienGoPlanner(Task):
         u_max = params.u_max
 
         def draw(k):
-            k_walls, k_com, k_obs, k_front, k_rear, k_vel, k_target, k_obs_vel = jax.random.split(k, 8)
+            k_walls, k_com, k_obs, k_front, k_rear, k_vel, k_target, k_obs_vel, k_start = jax.random.split(k, 9)
             walls = room.sample_walls(k_walls)
             vlim = params.velocity_limit
             zero = jnp.zeros(2)
@@ -279,7 +280,8 @@ class AlienGoPlanner(Task):
                     com_velocity=jax.random.uniform(k_vel, (2,), minval=-vlim, maxval=vlim),
                     obstacle=room.uniform_in_room(k_obs, walls),
                     walls=walls,
-                    target=params.target.astype(walls.dtype),
+                    target=params.target.astype(walls.dtype)
+                    + (self._speed(k_start, self.target_spread) if self.moving else 0.0),
                     target_velocity=self._speed(k_target, self.target_speed) if self.moving else zero,
                     obstacle_velocity=self._speed(k_obs_vel, self.obstacle_speed) if self.moving else zero,
                     k=jnp.zeros(()),
@@ -300,15 +302,15 @@ class AlienGoPlanner(Task):
 class AlienGoPlannerMoving(AlienGoPlanner):
     """CactoAlienGoPlanner-v1: CactoAlienGoPlanner-v0 with a moving target and a moving obstacle.
 
-    The variant the AlienGO hierarchy uses. The target starts at c* = (0, 0) and moves at a constant velocity
-    drawn at reset, U(+-0.1 m/s)^2 (so it stays inside the room over the 10 phases, at most 5 s: every wall is at
-    least 1 m away); the obstacle moves at U(+-0.2 m/s)^2. Both advance by velocity x phase duration in each
+    The variant the AlienGO hierarchy uses. The target starts at c* + U(+-0.25 m)^2 and moves at a constant
+    velocity drawn at reset, U(+-0.1 m/s)^2 (so it stays inside the room over the 10 phases, at most 5 s: every
+    wall is at least 1 m from c*); the obstacle moves at U(+-0.2 m/s)^2. Both advance by velocity x phase duration in each
     phase, as the CoM does; the walls stay.
 
     State (n = 23): v0's indices 0-13, then
       | index | name                  | unit | start distribution |
       |-------|-----------------------|------|--------------------|
-      | 14-15 | target c*             | m    | (0, 0)             |
+      | 14-15 | target c*             | m    | c* + U(+-0.25)^2   |
       | 16-17 | target velocity       | m/s  | U(+-0.1)^2         |
       | 18-19 | obstacle velocity     | m/s  | U(+-0.2)^2         |
       | 20    | |c - o|               | m    | (derived)          |

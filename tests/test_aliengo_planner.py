@@ -1,0 +1,207 @@
+"""CactoAlienGoPlanner-v0/-v1: the LIPM phase map against a numerical integration of the LIPM ODE, the cost
+against hand-computed values, the trot's pairs, the start distribution, the moving target and obstacle.
+
+(The registry-wide suites -- gradients, CasADi, Gymnasium/SB3/TorchRL checkers, vector/Brax views -- cover the
+rest, as for every task.)"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import cacto_envs
+from cacto_envs import functional
+from cacto_envs.tasks.aliengo import lipm, room
+
+V0, V1 = "CactoAlienGoPlanner-v0", "CactoAlienGoPlanner-v1"
+OMEGA2 = 9.81 / 0.5
+
+
+@pytest.fixture
+def x64():
+    with jax.enable_x64(True):
+        yield
+
+
+def _rk4_lipm(c, cdot, p, duration, steps=4000):
+    """Integrate c'' = omega^2 (c - p) with classical RK4 (numpy, float64): the reference for the exact map."""
+    y = np.concatenate([c, cdot]).astype(np.float64)
+
+    def f(y):
+        return np.concatenate([y[2:], OMEGA2 * (y[:2] - p)])
+
+    h = duration / steps
+    for _ in range(steps):
+        k1 = f(y)
+        k2 = f(y + 0.5 * h * k1)
+        k3 = f(y + 0.5 * h * k2)
+        k4 = f(y + h * k3)
+        y = y + h / 6.0 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return y[:2], y[2:]
+
+
+def _state(task, params, **parts):
+    """A v0/v1 state from named parts (defaults: at the target at rest, walls 5 m away, obstacle far)."""
+    s = task.split(jnp.zeros(task.state_dim), params)
+    defaults = dict(walls=jnp.asarray([5.0, 5.0, -5.0, -5.0]), obstacle=jnp.asarray([-3.0, 3.0]))
+    defaults.update({k: jnp.asarray(v, float) for k, v in parts.items()})
+    return task.join(s._replace(**defaults))
+
+
+@pytest.mark.parametrize("duration", [0.25, 0.375, 0.5])
+def test_phase_map_matches_numerical_integration_of_the_lipm(x64, duration):
+    rng = np.random.default_rng(0)
+    w = float(lipm.omega(9.81, 0.5))
+    assert w == pytest.approx(4.4294, abs=1e-4)
+    for _ in range(3):
+        c, cdot, p = rng.normal(size=2), rng.normal(size=2), rng.normal(size=2) * 0.3
+        c_ref, v_ref = _rk4_lipm(c, cdot, p, duration)
+        c_new, v_new = lipm.phase_map(jnp.asarray(c), jnp.asarray(cdot), jnp.asarray(p), duration, w)
+        np.testing.assert_allclose(c_new, c_ref, rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(v_new, v_ref, rtol=1e-9, atol=1e-10)
+
+
+def test_dynamics_is_the_phase_map_from_the_stance_pair(x64):
+    """The task's step: feet from the state's offsets (even k: FL + RR, odd k: FR + RL), CoP by alpha, duration
+    by u5, the phase map integrated numerically, offsets <- u[0:4], distances and k updated."""
+    task = cacto_envs.make_task(V0)
+    params = task.default_params()
+    c, cdot = np.array([1.0, -0.5]), np.array([0.3, 0.1])
+    front_off, rear_off = np.array([0.05, -0.02]), np.array([-0.03, 0.04])
+    u = np.array([0.02, 0.01, -0.04, 0.03, 0.08, -0.1])
+    for k, fl in ((0.0, True), (1.0, False), (2.0, True)):
+        x = _state(task, params, front_offset=front_off, rear_offset=rear_off, com=c, com_velocity=cdot, k=k)
+        y = np.asarray(task.dynamics(x, jnp.asarray(u), params))
+        left = 1.0 if fl else -1.0  # the front stance foot is the left one in even phases
+        front = c + np.array([0.2407, 0.051 * left]) - front_off
+        rear = c + np.array([-0.2407, -0.051 * left]) - rear_off
+        alpha, duration = 0.5 + u[4], 0.375 + u[5]
+        p = front + alpha * (rear - front)
+        c_ref, v_ref = _rk4_lipm(c, cdot, p, duration)
+        np.testing.assert_allclose(y[4:6], c_ref, rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(y[6:8], v_ref, rtol=1e-9, atol=1e-10)
+        np.testing.assert_allclose(y[0:4], u[0:4])
+        np.testing.assert_allclose(y[8:14], np.asarray(x[8:14]))  # obstacle and walls stay
+        np.testing.assert_allclose(y[14], np.linalg.norm(c_ref - np.array([-3.0, 3.0])), rtol=1e-9)
+        np.testing.assert_allclose(y[15], np.linalg.norm(c_ref), rtol=1e-9)
+        assert y[16] == k + 1
+
+
+def test_cost_matches_hand_computed_values(x64):
+    task = cacto_envs.make_task(V0)
+    params = task.default_params()
+    zero = jnp.zeros(6)
+    # At the target, at rest, nothing near: only the goal valley, -w_peak peak(0) scaled:
+    # s(0) = -0.2, peak = log(1 + e^1) / 5 = 0.262652, l = 1e-2 * (-5000 * 0.262652).
+    x = _state(task, params)
+    peak0 = math.log1p(math.e) / 5.0
+    np.testing.assert_allclose(task.running_cost(x, zero, params), -50.0 * peak0, rtol=1e-9, atol=1e-9)
+    np.testing.assert_allclose(task.terminal_cost(x, params), -50.0 * peak0, rtol=1e-9, atol=1e-9)
+    # At (1, 0) at the velocity limit in x: 2 wc log 2 + wdc 0.49 + w_b (0.7/0.7)^8 - w_peak peak(1, 0).
+    x = _state(task, params, com=[1.0, 0.0], com_velocity=[0.7, 0.0])
+    s = math.sqrt(1.1) + math.sqrt(0.1) - 0.2 - 2 * math.sqrt(0.1)
+    peak = math.log1p(math.exp(-5 * s)) / 5.0
+    hand = 2 * 200 * math.log(2.0) + 10 * 0.49 + 100 * 1.0 - 5000 * peak
+    np.testing.assert_allclose(task.running_cost(x, zero, params), 1e-2 * hand, rtol=1e-9)
+    # The obstacle centred on the front-left corner: that corner contributes softplus_50(1), the front-right
+    # one (0, -0.3) away softplus_50(1 - 0.6^4); the rear ones nothing.
+    x = _state(task, params, obstacle=[0.31, 0.15])
+    sp = lambda z: math.log1p(math.exp(50 * z)) / 50  # noqa: E731
+    hand = -5000 * peak0 + 5000 * (sp(1.0) + sp(1 - 0.6**4))
+    np.testing.assert_allclose(task.running_cost(x, zero, params), 1e-2 * hand, rtol=1e-6)
+    # A wall through the front corners (x+ = 0.31, the room's mid-line y = 0): each front corner has dn = 0,
+    # dt = +-0.15 with L = 5, so softplus_50(1 - (0.15 / 5)^4) each.
+    x = _state(task, params, walls=[0.31, 5.0, -5.0, -5.0], com=[0.0, 0.0])
+    hand_walls = 2 * 1000 * sp(1 - (0.15 / 5.0) ** 4)
+    np.testing.assert_allclose(task.running_cost(x, zero, params), 1e-2 * (-5000 * peak0 + hand_walls), rtol=1e-6)
+    # Controls at k = 0 with zero offsets: wp |u[0:4]|^2 + wa u4^2 + wdt u5^2, the control barrier, and the CoM
+    # acceleration omega^2 (c - p), p = front + alpha (rear - front), alpha = 0.6.
+    x = _state(task, params)
+    u = jnp.asarray([0.05, 0.0, 0.0, 0.0, 0.1, 0.0])
+    c_minus_p = -(np.array([0.2407, 0.051]) + 0.6 * np.array([-0.4814, -0.102]))
+    hand = (
+        -5000 * peak0
+        + 500 * 0.05**2
+        + 100 * 0.1**2
+        + 100 * ((0.05 / 0.09) ** 8 + (0.1 / 0.09) ** 8)
+        + np.sum((OMEGA2 * c_minus_p) ** 2)
+    )
+    np.testing.assert_allclose(task.running_cost(x, u, params), 1e-2 * hand, rtol=1e-9)
+
+
+def test_naive_warm_start_stands_still(x64):
+    task = cacto_envs.make_task(V0)
+    params = task.default_params()
+    x0 = task.sample_initial_state(jax.random.PRNGKey(3), params)
+    us = task.naive_controls(x0, params)
+    assert us.shape == (10, 6)
+    np.testing.assert_array_equal(us[:, :5], 0.0)
+    np.testing.assert_allclose(us[:, 5] + 0.375, 0.0)  # zero-duration phases
+    xs = functional.rollout(task, params, x0, us)
+    np.testing.assert_allclose(xs[:, 4:8], np.broadcast_to(x0[4:8], (11, 4)), atol=1e-12)
+    assert np.isfinite(float(functional.objective(task, params, x0, us)))
+
+
+def test_start_distribution_rooms_and_feasibility():
+    task = cacto_envs.make_task(V0)
+    params = task.default_params()
+    x0s = np.asarray(
+        jax.jit(jax.vmap(lambda k: task.sample_initial_state(k, params)))(jax.random.split(jax.random.PRNGKey(0), 4000))
+    )
+    walls = x0s[:, 10:14]
+    plus, minus = walls[:, 0:2], walls[:, 2:4]
+    assert (plus >= 1.0 - 1e-6).all() and (minus <= -1.0 + 1e-6).all()  # every wall >= 1 m from the target
+    side = plus - minus
+    assert side.min() >= 2.0 - 1e-5 and side.max() <= 10.0 + 1e-5
+    assert side.min() < 2.5 and side.max() > 9.5  # the whole range occurs
+    com, obstacle = x0s[:, 4:6], x0s[:, 8:10]
+    assert ((com > minus) & (com < plus)).all() and ((obstacle >= minus) & (obstacle <= plus)).all()
+    np.testing.assert_allclose(x0s[:, 14], np.linalg.norm(com - obstacle, axis=1), rtol=1e-5)
+    np.testing.assert_allclose(x0s[:, 15], np.linalg.norm(com, axis=1), rtol=1e-5, atol=1e-5)
+    assert (np.abs(x0s[:, 6]) <= 0.7).all() and (np.abs(x0s[:, 7]) <= 0.3).all()
+    assert (np.abs(x0s[:, [0, 2]]) <= 0.1).all() and (np.abs(x0s[:, [1, 3]]) <= 0.05).all()
+    # the trunk at the target would be clear of the obstacle (squared shapes) in every room
+    target_clear = jax.vmap(lambda x: task.target_is_clear(x, params))(jnp.asarray(x0s))
+    assert bool(jnp.all(target_clear))
+
+
+def test_feasibility_uses_the_squared_shapes():
+    walls = jnp.asarray([2.0, 2.0, -2.0, -2.0])
+    obstacle = jnp.asarray([1.0, -1.0])
+    assert bool(room.collision_free(jnp.zeros(2), obstacle, walls))
+    # CoM (0.9, -0.5) itself is clear ((0.1/0.5)^2 + (0.5/0.5)^2 = 1.04), but its corner (1.21, -0.65) is not:
+    # (0.21/0.5)^2 + (0.35/0.5)^2 = 0.666 < 1
+    assert not bool(room.collision_free(jnp.asarray([0.9, -0.5]), obstacle, walls))
+    # outside the room
+    assert not bool(room.collision_free(jnp.asarray([2.5, 0.0]), jnp.asarray([-1.0, 1.0]), walls))
+    # a corner in the x+ wall's slab: CoM x = 1.6, corner x = 1.91, dn = -0.09: (0.36)^2 + (0.15 / 2)^2 < 1
+    assert not bool(room.collision_free(jnp.asarray([1.6, 0.0]), jnp.asarray([-1.0, 1.0]), walls))
+
+
+def test_v1_moves_target_and_obstacle_by_velocity_times_duration(x64):
+    task = cacto_envs.make_task(V1)
+    params = task.default_params()
+    assert task.state_dim == 23
+    x0s = jax.vmap(lambda k: task.sample_initial_state(k, params))(jax.random.split(jax.random.PRNGKey(1), 500))
+    assert float(jnp.abs(x0s[:, 14:16]).max()) <= 0.25  # the target starts near c*
+    assert float(jnp.abs(x0s[:, 16:18]).max()) <= 0.1 and float(jnp.abs(x0s[:, 18:20]).max()) <= 0.2
+    assert float(jnp.std(x0s[:, 16:20], axis=0).min()) > 0.02  # drawn at reset
+    x = x0s[0]
+    u = jnp.asarray([0.0, 0.0, 0.0, 0.0, 0.0, 0.1])
+    y = task.dynamics(x, u, params)
+    np.testing.assert_allclose(y[14:16], x[14:16] + 0.475 * x[16:18], rtol=1e-12)
+    np.testing.assert_allclose(y[8:10], x[8:10] + 0.475 * x[18:20], rtol=1e-12)
+    np.testing.assert_allclose(y[16:20], x[16:20])  # velocities constant
+    np.testing.assert_allclose(y[21], jnp.linalg.norm(y[4:6] - y[14:16]), rtol=1e-9)
+    # the same CoM motion as v0 from the same parts
+    v0 = cacto_envs.make_task(V0)
+    x_v0 = jnp.concatenate([x[:14], x[20:]])
+    np.testing.assert_allclose(v0.dynamics(x_v0, u, params)[4:8], y[4:8], rtol=1e-12)
+    # the cost follows the moving target: at the target, at rest, obstacle far -> the valley's value
+    s = task.split(y, params)._replace(com=y[14:16], com_velocity=jnp.zeros(2), obstacle=jnp.asarray([-3.0, 3.0]))
+    at_target = task.join(s._replace(walls=jnp.asarray([5.0, 5.0, -5.0, -5.0])))
+    np.testing.assert_allclose(task.terminal_cost(at_target, params), -50.0 * math.log1p(math.e) / 5.0, rtol=1e-9)
