@@ -44,6 +44,10 @@ def render_trajectory(task: Task, params: Params, xs: np.ndarray, size: tuple[in
 
     Tasks with an MJCF model (a ``mjcf_asset`` class attribute) are drawn by MuJoCo at the last state.
     """
+    if getattr(task, "footstep_planner", False) and len(xs):
+        from cacto_envs.planner_render import render_plan
+
+        return render_plan(task, params, np.asarray(xs), size=size)
     if getattr(task, "mjcf_asset", None) and len(xs):
         from cacto_envs.mujoco_render import render_mjcf
 

@@ -304,8 +304,8 @@ class AlienGoPlannerMoving(AlienGoPlanner):
 
     The variant the AlienGO hierarchy uses. The target starts at c* + U(+-0.25 m)^2 and moves at a constant
     velocity drawn at reset, U(+-0.1 m/s)^2 (so it stays inside the room over the 10 phases, at most 5 s: every
-    wall is at least 1 m from c*); the obstacle moves at U(+-0.2 m/s)^2. Both advance by velocity x phase duration in each
-    phase, as the CoM does; the walls stay.
+    wall is at least 1 m from c*); the obstacle moves at U(+-0.2 m/s)^2. Both advance by velocity x phase
+    duration in each phase, as the CoM does; the walls stay.
 
     State (n = 23): v0's indices 0-13, then
       | index | name                  | unit | start distribution |

@@ -28,49 +28,52 @@ WALL_HALF_THICKNESS = 0.25
 COST_SHARPNESS = 50.0  # softplus_50 of the shapes
 
 
-def corners(com) -> list[jax.Array]:
-    """The 4 trunk corners [2] in the world (no yaw)."""
-    return [com + jnp.asarray(c, dtype=jnp.result_type(com, float)) for c in lipm.BODY_CORNERS]
+_CORNERS = jnp.asarray(lipm.BODY_CORNERS)  # [4, 2]
+
+
+def corners(com) -> jax.Array:
+    """The 4 trunk corners [4, 2] in the world (no yaw)."""
+    return com + _CORNERS.astype(jnp.result_type(com, float))
 
 
 def obstacle_shape(z, obstacle, power: int) -> jax.Array:
-    """q_o(z) = 1 - (dx / r)^P - (dy / r)^P; z is inside the obstacle when q_o > 0."""
-    dx = (z[0] - obstacle[0]) / OBSTACLE_RADIUS
-    dy = (z[1] - obstacle[1]) / OBSTACLE_RADIUS
-    return 1.0 - dx**power - dy**power
+    """q_o(z) = 1 - (dx / r)^P - (dy / r)^P for points z [..., 2]; z is inside the obstacle when q_o > 0."""
+    d = (z - obstacle) / OBSTACLE_RADIUS
+    return 1.0 - d[..., 0] ** power - d[..., 1] ** power
 
 
-def wall_shapes(z, walls, power: int) -> list[jax.Array]:
-    """q_w(z) of the four walls (x+, y+, x-, y-); z is inside a wall's slab when its q_w > 0."""
+def wall_shapes(z, walls, power: int) -> jax.Array:
+    """q_w(z) [..., 4] of the four walls (x+, y+, x-, y-) for points z [..., 2]; z is inside a wall's slab when
+    its q_w > 0."""
     x_plus, y_plus, x_minus, y_minus = walls[0], walls[1], walls[2], walls[3]
     mid_x, mid_y = 0.5 * (x_plus + x_minus), 0.5 * (y_plus + y_minus)
     half_x, half_y = 0.5 * (x_plus - x_minus), 0.5 * (y_plus - y_minus)
     t = WALL_HALF_THICKNESS
-    vertical_along = ((z[1] - mid_y) / half_y) ** power  # x+ and x- walls run along y
-    horizontal_along = ((z[0] - mid_x) / half_x) ** power  # y+ and y- walls run along x
-    return [
-        1.0 - ((z[0] - x_plus) / t) ** power - vertical_along,
-        1.0 - ((z[1] - y_plus) / t) ** power - horizontal_along,
-        1.0 - ((z[0] - x_minus) / t) ** power - vertical_along,
-        1.0 - ((z[1] - y_minus) / t) ** power - horizontal_along,
-    ]
+    zx, zy = z[..., 0], z[..., 1]
+    vertical_along = ((zy - mid_y) / half_y) ** power  # x+ and x- walls run along y
+    horizontal_along = ((zx - mid_x) / half_x) ** power  # y+ and y- walls run along x
+    return jnp.stack(
+        [
+            1.0 - ((zx - x_plus) / t) ** power - vertical_along,
+            1.0 - ((zy - y_plus) / t) ** power - horizontal_along,
+            1.0 - ((zx - x_minus) / t) ** power - vertical_along,
+            1.0 - ((zy - y_minus) / t) ** power - horizontal_along,
+        ],
+        axis=-1,
+    )
 
 
+# The two cost terms are vectorized over the corners (and walls), not unrolled as costs.py's obstacle term is:
+# measured on a batch of 32 iLQR problems, the vectorized form compiles in 56 s instead of 97 s and runs no
+# slower (0.33 vs 0.36 s for 20 iterations).
 def obstacle_cost(com, obstacle) -> jax.Array:
     """sum over the 4 corners of softplus_50(q_o(corner)) with P = 4 (unweighted)."""
-    total = jnp.zeros((), jnp.result_type(com, float))
-    for z in corners(com):
-        total = total + costs.softplus(obstacle_shape(z, obstacle, 4), COST_SHARPNESS)
-    return total
+    return jnp.sum(costs.softplus(obstacle_shape(corners(com), obstacle, 4), COST_SHARPNESS))
 
 
 def wall_cost(com, walls) -> jax.Array:
     """sum over the 4 corners and the 4 walls of softplus_50(q_w(corner)) with P = 4 (unweighted)."""
-    total = jnp.zeros((), jnp.result_type(com, float))
-    for z in corners(com):
-        for q in wall_shapes(z, walls, 4):
-            total = total + costs.softplus(q, COST_SHARPNESS)
-    return total
+    return jnp.sum(costs.softplus(wall_shapes(corners(com), walls, 4), COST_SHARPNESS))
 
 
 def collision_free(com, obstacle, walls) -> jax.Array:
@@ -78,12 +81,9 @@ def collision_free(com, obstacle, walls) -> jax.Array:
     the obstacle and every wall."""
     x_plus, y_plus, x_minus, y_minus = walls[0], walls[1], walls[2], walls[3]
     inside = (com[0] > x_minus) & (com[0] < x_plus) & (com[1] > y_minus) & (com[1] < y_plus)
-    clear = obstacle_shape(com, obstacle, 2) <= 0.0
-    for z in corners(com):
-        clear = clear & (obstacle_shape(z, obstacle, 2) <= 0.0)
-        for q in wall_shapes(z, walls, 2):
-            clear = clear & (q <= 0.0)
-    return inside & clear
+    z = corners(com)
+    clear = (obstacle_shape(com, obstacle, 2) <= 0.0) & jnp.all(obstacle_shape(z, obstacle, 2) <= 0.0)
+    return inside & clear & jnp.all(wall_shapes(z, walls, 2) <= 0.0)
 
 
 def sample_walls(key, min_wall: float = 1.0, max_side: float = 10.0) -> jax.Array:

@@ -1,0 +1,268 @@
+"""The AlienGO step planner, trained by CACTO-BIC, against naive TO on a fixed set of evaluation rooms.
+
+    cacto train CactoAlienGoPlanner-v0 --minutes 30 --out runs/aliengo-v0      # train (or any run directory)
+    python -m benchmarks.aliengo_planner --run runs/aliengo-v0 [--rooms 100] [--walk-phases 80]
+
+What it measures, on ``--rooms`` rooms drawn once from the task's start distribution (seed 1000, never a training
+seed's draw):
+  * plans (the task's 10-phase window): the TO cost from the naive warm start (standing still) and from the
+    policy's rollout, both with the same iLQR budget (the naive p99), and the policy's own rollout cost; with
+    their outcomes (cacto_envs.tasks.aliengo.outcomes: collisions along the CoM path, the target reached);
+  * walks (receding horizon, as the hierarchy plans, ``--walk-phases`` phases): the policy alone, TO from the
+    naive warm start re-solved at every phase (MPC), and TO warm-started by the policy at every phase; each
+    scored by the share of rooms where the CoM reaches the target (0.15 m) before touching the obstacle or a
+    wall, without falling;
+  * the training curve of the run (metrics.jsonl): the evaluation cost against wall time, and the time to a
+    converged policy: the first evaluation whose policy-alone cost is within 5% of the way from the naive TO
+    cost to the run's best policy-alone cost.
+
+Writes benchmarks/results/aliengo_planner_cpu.json and benchmarks/results/plots/aliengo_planner/ (plans.png,
+walks.png, training.png, walk.gif).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+from tqdm import tqdm
+
+from cacto_algo import evaluate, training
+from cacto_algo.config import ILQRConfig
+from cacto_algo.trajopt import solve_batch
+from cacto_envs import functional
+from cacto_envs.tasks.aliengo import outcomes
+
+RESULTS = Path(__file__).resolve().parent / "results"
+EVAL_SEED = 1000
+
+
+def evaluation_rooms(task, params, n: int) -> np.ndarray:
+    """``n`` start states from the task's distribution, seed EVAL_SEED (the same rooms in every run)."""
+    keys = jax.random.split(jax.random.PRNGKey(EVAL_SEED), n)
+    return np.asarray(jax.vmap(lambda k: task.sample_initial_state(k, params))(keys))
+
+
+def _policy_controls(task, params, policy):
+    """states [B, n] -> the policy's physical controls [B, m] (the Gymnasium action map of its clipped output)."""
+    observe = jax.vmap(task.observation, in_axes=(0, None))
+    to_control = jax.vmap(lambda a: functional.action_to_control(task, params, a))
+    return jax.jit(lambda xs: to_control(jnp.clip(policy(observe(xs, params)), -1.0, 1.0)))
+
+
+def plans(task, params, policy, x0s) -> dict:
+    """The 10-phase plans of naive TO, policy-warm-started TO and the policy alone, with their outcomes."""
+    config = evaluate.default_config(task)
+    naive = evaluate.solve_from_warm_starts(task, x0s, None, params, config=config)
+    warm = evaluate.warmstart_costs(task, policy, x0s, params, config=config)
+    us_policy = np.asarray(evaluate.policy_warm_starts(task, policy, x0s, params))
+    xs_policy = np.asarray(jax.vmap(lambda x0, us: functional.rollout(task, params, x0, us))(x0s, us_policy))
+    rows = {}
+    for name, xs, us, cost in (
+        ("naive TO", naive.xs, naive.us, naive.cost),
+        ("policy-warm-started TO", warm.xs, warm.us, warm.cost),
+        ("policy alone", xs_policy, us_policy, warm.warm_start_cost),
+    ):
+        o = outcomes.outcome(task, params, xs, us)
+        rows[name] = {"mean_cost": float(np.mean(cost)), "median_cost": float(np.median(cost)), **o.summary()}
+        rows[name]["_trajectories"] = (np.asarray(xs), np.asarray(us))
+        rows[name]["_costs"] = np.asarray(cost)
+    rows["policy-warm-started TO"]["better_than_naive_share"] = float(np.mean(warm.cost < naive.cost - 1e-3))
+    rows["naive TO"]["to_success_rate"] = float(np.mean(naive.success))
+    rows["policy-warm-started TO"]["to_success_rate"] = float(np.mean(warm.success))
+    return rows
+
+
+def walks(task, params, policy, x0s, phases: int, progress: bool = True) -> dict:
+    """Receding-horizon walks of the three planners (see the module docstring), scored."""
+    act = _policy_controls(task, params, policy)
+    budget = ILQRConfig.for_task(task.id, warm_start="naive")
+    bar = tqdm(total=3 * phases, desc="walks", file=sys.stderr, disable=not progress)
+
+    def policy_alone(xs, j):
+        bar.update()
+        return act(xs)
+
+    def mpc(warm_from_policy: bool):
+        def controller(xs, j):
+            us_init = evaluate.policy_warm_starts(task, policy, xs, params) if warm_from_policy else None
+            sol = solve_batch(task, xs, us_init, params=params, config=budget)
+            bar.update()
+            return sol.us[:, 0]
+
+        return controller
+
+    rows = {}
+    for name, controller in (
+        ("policy alone", policy_alone),
+        ("naive TO (MPC)", mpc(False)),
+        ("policy-warm-started TO (MPC)", mpc(True)),
+    ):
+        start = time.perf_counter()
+        xs, us = outcomes.walk(task, params, x0s, controller, phases)
+        o = outcomes.outcome(task, params, xs, us)
+        rows[name] = {**o.summary(), "seconds": time.perf_counter() - start, "_trajectories": (xs, us)}
+    bar.close()
+    return rows
+
+
+def training_curve(run_dir: Path) -> dict:
+    """Wall time and evaluation costs per iteration of a run, and the time to a converged policy."""
+    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
+    evals = [r for r in rows if r.get("eval")]
+    t = [r["wall_seconds"] for r in evals]
+    alone = [r["eval"]["policy"]["policy_alone_cost"] for r in evals]
+    to_cost = [r["eval"]["policy"]["mean_cost"] for r in evals]
+    naive = evals[-1]["eval"]["naive"]["mean_cost"] if evals else None
+    converged_at = None
+    if evals:
+        best = min(alone)
+        threshold = best + 0.05 * abs(naive - best)
+        converged_at = next(ti for ti, a in zip(t, alone) if a <= threshold)
+    return {
+        "wall_seconds": t,
+        "updates": [r["updates"] for r in evals],
+        "policy_alone_cost": alone,
+        "policy_to_cost": to_cost,
+        "naive_to_cost": naive,
+        "seconds_to_converged_policy": converged_at,
+        "total_seconds": rows[-1]["wall_seconds"] if rows else None,
+        "total_updates": rows[-1]["updates"] if rows else None,
+    }
+
+
+def _plots(task, params, plan_rows, walk_rows, curve, out: Path, n_rooms: int = 6) -> None:
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    from cacto_envs import planner_render
+
+    out.mkdir(parents=True, exist_ok=True)
+    naive_xs, naive_us = plan_rows["naive TO"]["_trajectories"]
+    warm_xs, warm_us = plan_rows["policy-warm-started TO"]["_trajectories"]
+    naive_cost, warm_cost = plan_rows["naive TO"]["_costs"], plan_rows["policy-warm-started TO"]["_costs"]
+    # half the panels: the rooms where the policy's warm start gains most; the other half: the first rooms
+    best = [int(i) for i in np.argsort(warm_cost - naive_cost)[: n_rooms // 2]]
+    rooms = best + [i for i in range(len(naive_cost)) if i not in best][: n_rooms - len(best)]
+    fig = Figure(figsize=(4 * n_rooms // 2, 8))
+    FigureCanvasAgg(fig)
+    for j, i in enumerate(rooms):
+        ax = fig.add_subplot(2, n_rooms // 2, j + 1)
+        planner_render.draw_scene(
+            ax,
+            task,
+            params,
+            [(naive_xs[i], naive_us[i], "tab:red", "naive TO"), (warm_xs[i], warm_us[i], "tab:blue", "policy + TO")],
+            title=f"room {i}: TO cost naive {naive_cost[i]:.1f} / policy-warm-started {warm_cost[i]:.1f}",
+        )
+        if j == 0:
+            ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"{task.id}: 10-phase plans, naive TO (red) vs policy-warm-started TO (blue)")
+    fig.tight_layout()
+    fig.savefig(out / "plans.png", dpi=80)
+
+    fig = Figure(figsize=(4 * n_rooms // 2, 8))
+    FigureCanvasAgg(fig)
+    colors = {"policy alone": "tab:green", "naive TO (MPC)": "tab:red", "policy-warm-started TO (MPC)": "tab:blue"}
+    for j in range(n_rooms):
+        ax = fig.add_subplot(2, n_rooms // 2, j + 1)
+        scenes = [
+            (walk_rows[k]["_trajectories"][0][j], walk_rows[k]["_trajectories"][1][j], c, k) for k, c in colors.items()
+        ]
+        planner_render.draw_scene(ax, task, params, scenes, title=f"room {j}")
+        if j == 0:
+            ax.legend(fontsize=7, loc="best")
+    fig.suptitle(f"{task.id}: receding-horizon walks")
+    fig.tight_layout()
+    fig.savefig(out / "walks.png", dpi=80)
+
+    if curve and curve["wall_seconds"]:
+        fig = Figure(figsize=(7, 4))
+        FigureCanvasAgg(fig)
+        ax = fig.add_subplot(1, 1, 1)
+        ax.plot(curve["wall_seconds"], curve["policy_alone_cost"], marker="o", label="policy alone")
+        ax.plot(curve["wall_seconds"], curve["policy_to_cost"], marker="o", label="policy-warm-started TO")
+        ax.axhline(curve["naive_to_cost"], color="tab:red", linestyle="--", label="naive TO")
+        if curve["seconds_to_converged_policy"] is not None:
+            ax.axvline(curve["seconds_to_converged_policy"], color="0.5", linestyle=":", label="converged")
+        ax.set_xlabel("wall time [s] (this CPU, 1 core)")
+        ax.set_ylabel("mean cost on the run's evaluation set")
+        ax.set_yscale("symlog")
+        ax.legend(fontsize=8)
+        ax.set_title(f"{task.id}: CACTO-BIC training")
+        fig.tight_layout()
+        fig.savefig(out / "training.png", dpi=80)
+
+    # the animation of one walk: the first room the policy-warm-started MPC walk reaches
+    xs, us = walk_rows["policy-warm-started TO (MPC)"]["_trajectories"]
+    o = outcomes.outcome(task, params, xs, us)
+    i = int(np.argmax(o.success)) if o.success.any() else 0
+    last = int(o.phases_to_target[i]) + 2 if o.success[i] else xs.shape[1]
+    frames = planner_render.animation_frames(task, params, xs[i, :last], us[i, : last - 1], frames_per_phase=4)
+    planner_render.write_animation(out / "walk.gif", frames, fps=12)
+
+
+def _strip(rows: dict) -> dict:
+    return {k: {kk: vv for kk, vv in v.items() if not kk.startswith("_")} for k, v in rows.items()}
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--run", required=True, help="a CACTO run directory (cacto train ... --out DIR)")
+    parser.add_argument("--rooms", type=int, default=100)
+    parser.add_argument("--walk-phases", type=int, default=80)
+    parser.add_argument("--out", default=str(RESULTS / "aliengo_planner_cpu.json"))
+    parser.add_argument("--plots", default=str(RESULTS / "plots" / "aliengo_planner"))
+    parser.add_argument("--no-progress", action="store_true")
+    args = parser.parse_args(argv)
+    if args.rooms < 1 or args.walk_phases < 1:
+        parser.error("--rooms and --walk-phases must be positive")
+    run_dir = Path(args.run)
+    result = training.load_run(run_dir)
+    task = training._resolve_task(result.task_id)
+    params = task.default_params()
+    policy = result.policy()
+    x0s = evaluation_rooms(task, params, args.rooms)
+    start = time.perf_counter()
+    plan_rows = plans(task, params, policy, x0s)
+    walk_rows = walks(task, params, policy, x0s, args.walk_phases, progress=not args.no_progress)
+    curve = training_curve(run_dir)
+    _plots(task, params, plan_rows, walk_rows, curve, Path(args.plots))
+    report = {
+        "task": task.id,
+        "run": str(run_dir),
+        "algo": result.config.algo if hasattr(result.config, "algo") else None,
+        "rooms": args.rooms,
+        "eval_seed": EVAL_SEED,
+        "walk_phases": args.walk_phases,
+        "tolerance_m": outcomes.TOLERANCE,
+        "plans": _strip(plan_rows),
+        "walks": _strip(walk_rows),
+        "training": curve,
+        "seconds": time.perf_counter() - start,
+        "machine": {"platform": platform.platform(), "processor": platform.processor(), "devices": str(jax.devices())},
+    }
+    Path(args.out).parent.mkdir(parents=True, exist_ok=True)
+    Path(args.out).write_text(json.dumps(report, indent=2) + "\n")
+    print(
+        json.dumps(
+            {
+                "plans": report["plans"],
+                "walks": report["walks"],
+                "training": {k: curve[k] for k in ("seconds_to_converged_policy", "total_seconds", "total_updates")},
+            },
+            indent=2,
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

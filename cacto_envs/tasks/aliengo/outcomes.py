@@ -1,0 +1,159 @@
+"""What a plan of the AlienGO planner achieved: collisions along the CoM's path, reaching the target, and the
+receding-horizon walk that the hierarchy runs.
+
+A plan (xs [P+1, n], us [P, m]) reaches the target when the CoM ends a phase within ``tolerance`` of it, and
+collides when the trunk touches the obstacle or a wall anywhere along the CoM's continuous path: each phase is
+checked at ``PATH_SAMPLES`` instants, with the feasibility test of the task (room.collision_free, squared
+shapes). A plan succeeds when it reaches the target before any collision and its CoM speed never blows up
+(the LIPM falls: speed above ``FALL_SPEED``).
+
+The walk: the 10-phase task horizon is a planning window, shorter than many rooms need (the CoM walks about
+0.7 m/s at most, and starts up to 9 m from the target). A planner is therefore used as the hierarchy uses it, in
+receding horizon: at every phase j it sees the current state with its phase index set to j mod 2 (the start of
+a fresh 10-phase window with the right stance pair) and its first control is applied. ``walk`` runs any such
+controller in closed loop; ``walk_outcome`` scores the walk with the rules above.
+
+Everything here reads the task through its hooks (dynamics, split, cop_and_duration, is_feasible); pure numpy /
+JAX, no solver: the solvers that make controllers live in cacto_algo and benchmarks.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cacto_envs.tasks.aliengo import lipm, room
+
+#: Instants per phase at which the path is checked for collisions (the phase end included).
+PATH_SAMPLES = 8
+#: A CoM speed [m/s] beyond which the LIPM has fallen (10 times the forward velocity limit).
+FALL_SPEED = 7.0
+#: Default distance [m] from the target at which it counts as reached.
+TOLERANCE = 0.15
+
+
+def phase_path(task, params, x: jax.Array, u: jax.Array, samples: int = PATH_SAMPLES):
+    """The CoM [S, 2] and obstacle [S, 2] at S evenly spaced instants of the phase from x under u (its end
+    included, its start not)."""
+    s = task.split(x, params)
+    w = lipm.omega(params.gravity, params.com_height)
+    cop, duration = task.cop_and_duration(s, u)
+    fractions = jnp.arange(1, samples + 1, dtype=x.dtype) / samples
+
+    def at(f):
+        com, _ = lipm.phase_map(s.com, s.com_velocity, cop, f * duration, w)
+        return com, s.obstacle + s.obstacle_velocity * f * duration
+
+    return jax.vmap(at)(fractions)
+
+
+def plan_collisions(task, params, xs: jax.Array, us: jax.Array) -> jax.Array:
+    """[P + 1] bools: whether the start state (index 0) or the path of phase j (index j + 1) collides."""
+    walls = task.split(xs[0], params).walls
+    start = ~task.is_feasible(xs[0], params)
+
+    def phase(x, u):
+        coms, obstacles = phase_path(task, params, x, u)
+        free = jax.vmap(lambda c, o: room.collision_free(c, o, walls))(coms, obstacles)
+        return ~jnp.all(free)
+
+    return jnp.concatenate([start[None], jax.vmap(phase)(xs[:-1], us)])
+
+
+@dataclasses.dataclass(frozen=True)
+class Outcome:
+    """The scores of a batch of plans or walks (numpy arrays with a leading batch axis B).
+
+    Attributes:
+      success: reached the target before any collision, without falling.
+      reached: the CoM ended some phase within the tolerance of the target.
+      collided: the trunk touched the obstacle or a wall somewhere.
+      fell: the CoM speed exceeded FALL_SPEED (or the state stopped being finite).
+      phases_to_target: the first phase at whose end the target was reached (-1: never).
+      final_distance: the CoM's distance to the target at the end.
+    """
+
+    success: np.ndarray
+    reached: np.ndarray
+    collided: np.ndarray
+    fell: np.ndarray
+    phases_to_target: np.ndarray
+    final_distance: np.ndarray
+
+    def summary(self) -> dict:
+        """Rates and medians as plain floats (for JSON)."""
+        reached = self.phases_to_target[self.phases_to_target >= 0]
+        return {
+            "success_rate": float(np.mean(self.success)),
+            "reached_rate": float(np.mean(self.reached)),
+            "collision_rate": float(np.mean(self.collided)),
+            "fall_rate": float(np.mean(self.fell)),
+            "median_phases_to_target": float(np.median(reached)) if len(reached) else None,
+            "median_final_distance": float(np.median(self.final_distance)),
+            "n": int(len(self.success)),
+        }
+
+
+def outcome(task, params, xs, us, tolerance: float = TOLERANCE) -> Outcome:
+    """Score plans or walks xs [B, P+1, n], us [B, P, m] (see the module docstring)."""
+    xs, us = jnp.asarray(xs), jnp.asarray(us)
+
+    def one(xs, us):
+        parts = jax.vmap(lambda x: task.split(x, params))(xs)
+        distance = jnp.linalg.norm(parts.com - parts.target, axis=-1)  # [P+1]
+        speed = jnp.linalg.norm(parts.com_velocity, axis=-1)
+        collisions = plan_collisions(task, params, xs, us)  # [P+1]
+        bad = ~jnp.all(jnp.isfinite(xs), axis=-1) | (speed > FALL_SPEED)
+        at_target = (distance <= tolerance) & ~bad
+        first_hit = jnp.where(jnp.any(at_target), jnp.argmax(at_target), -1)
+        # a collision or a fall counts when it happens at or before the phase that reaches the target
+        upto = jnp.where(first_hit >= 0, first_hit, xs.shape[0] - 1)
+        index = jnp.arange(xs.shape[0])
+        collided_before = jnp.any(collisions & (index <= upto))
+        fell_before = jnp.any(bad & (index <= upto))
+        return dict(
+            success=(first_hit >= 0) & ~collided_before & ~fell_before,
+            reached=first_hit >= 0,
+            collided=jnp.any(collisions),
+            fell=jnp.any(bad),
+            phases_to_target=first_hit,
+            final_distance=distance[-1],
+        )
+
+    scores = jax.jit(jax.vmap(one))(xs, us)
+    return Outcome(**{k: np.asarray(v) for k, v in scores.items()})
+
+
+def window_state(task, x: jax.Array, phase: int) -> jax.Array:
+    """x with its phase index set to ``phase mod 2``: the start of a fresh planning window, same stance pair."""
+    return x.at[..., -1].set(jnp.asarray(phase % 2, x.dtype))
+
+
+Controller = Callable[[jax.Array, int], jax.Array]
+
+
+def walk(task, params, x0s, controller: Controller, phases: int) -> tuple[np.ndarray, np.ndarray]:
+    """Run ``controller`` in receding horizon for ``phases`` phases from x0s [B, n].
+
+    Args:
+      controller: (window states [B, n], phase j) -> physical controls [B, m]; it sees the state with its phase
+        index set to j mod 2 (``window_state``) and its output is clipped into the control bounds.
+      phases: how many phases to walk.
+
+    Returns:
+      (xs [B, phases + 1, n], us [B, phases, m]) with the TRUE phase index in xs[..., -1] (0, 1, 2, ...).
+    """
+    low, high = task.control_bounds(params)
+    step = jax.jit(jax.vmap(lambda x, u: task.dynamics(x, u, params)))
+    x = jnp.asarray(x0s)
+    xs, us = [x], []
+    for j in range(phases):
+        u = jnp.clip(jnp.asarray(controller(window_state(task, x, j), j), x.dtype), low, high)
+        x = step(x, u)
+        xs.append(x)
+        us.append(u)
+    return np.stack([np.asarray(a) for a in xs], axis=1), np.stack([np.asarray(a) for a in us], axis=1)
