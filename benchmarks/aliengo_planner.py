@@ -41,13 +41,6 @@ from cacto_envs import functional
 from cacto_envs.tasks.aliengo import outcomes
 
 RESULTS = Path(__file__).resolve().parent / "results"
-EVAL_SEED = 1000
-
-
-def evaluation_rooms(task, params, n: int) -> np.ndarray:
-    """``n`` start states from the task's distribution, seed EVAL_SEED (the same rooms in every run)."""
-    keys = jax.random.split(jax.random.PRNGKey(EVAL_SEED), n)
-    return np.asarray(jax.vmap(lambda k: task.sample_initial_state(k, params))(keys))
 
 
 def _policy_controls(task, params, policy):
@@ -216,7 +209,7 @@ def _strip(rows: dict) -> dict:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--run", required=True, help="a CACTO run directory (cacto train ... --out DIR)")
-    parser.add_argument("--rooms", type=int, default=100)
+    parser.add_argument("--rooms", type=int, default=outcomes.EVAL_ROOMS)
     parser.add_argument("--walk-phases", type=int, default=80)
     parser.add_argument("--out", default=str(RESULTS / "aliengo_planner_cpu.json"))
     parser.add_argument("--plots", default=str(RESULTS / "plots" / "aliengo_planner"))
@@ -229,7 +222,7 @@ def main(argv: list[str] | None = None) -> int:
     task = training._resolve_task(result.task_id)
     params = task.default_params()
     policy = result.policy()
-    x0s = evaluation_rooms(task, params, args.rooms)
+    x0s = outcomes.evaluation_rooms(task, params, args.rooms)
     start = time.perf_counter()
     plan_rows = plans(task, params, policy, x0s)
     walk_rows = walks(task, params, policy, x0s, args.walk_phases, progress=not args.no_progress)
@@ -240,7 +233,7 @@ def main(argv: list[str] | None = None) -> int:
         "run": str(run_dir),
         "algo": result.config.algo if hasattr(result.config, "algo") else None,
         "rooms": args.rooms,
-        "eval_seed": EVAL_SEED,
+        "eval_seed": outcomes.EVAL_SEED,
         "walk_phases": args.walk_phases,
         "tolerance_m": outcomes.TOLERANCE,
         "plans": _strip(plan_rows),

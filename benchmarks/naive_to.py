@@ -4,7 +4,8 @@
 
 Evaluation sets: the Hard Region grid for navigation tasks (cacto_algo.evaluate.hard_region_grid: 176 points,
 infeasible ones skipped and counted), ``reacher_eval_states`` for CactoReacher-v0, 41 evenly spaced x0 in
-[-2, 2] for CactoToy1D-v0. iLQR runs with ``ILQRConfig.for_task`` (the calibrated naive budget) in float32.
+[-2, 2] for CactoToy1D-v0, the 100 fixed evaluation rooms for the AlienGO planners
+(``outcomes.evaluation_rooms``). iLQR runs with ``ILQRConfig.for_task`` (the calibrated naive budget) in float32.
 Reported per task: success rate, mean cost of the zero-control rollout and of the TO solution, iterations, and
 the fraction of problems whose cost did not move (a stall of the line search at the start, counted as
 "converged" by the solver's criterion but worth knowing). Writes benchmarks/results/naive_to.json.
@@ -40,6 +41,10 @@ def evaluation_set(task, params, reacher_states: int = 64) -> tuple[np.ndarray, 
         from cacto_envs.tasks.reacher import reacher_eval_states
 
         return np.asarray(reacher_eval_states(task, params, reacher_states)), 0
+    if getattr(task, "footstep_planner", False):
+        from cacto_envs.tasks.aliengo.outcomes import evaluation_rooms
+
+        return evaluation_rooms(task, params), 0
     if task.id.startswith("CactoToy1D"):
         x = np.linspace(-2.0, 2.0, 41)
         return np.stack([x, np.zeros_like(x)], axis=1).astype(np.float32), 0
@@ -99,6 +104,10 @@ def main(argv: list[str] | None = None) -> list[dict]:
             flush=True,
         )
     args.out.parent.mkdir(parents=True, exist_ok=True)
+    if args.tasks and args.out.exists():  # a partial rerun keeps the other tasks' rows
+        fresh = {r["task"] for r in rows}
+        old = json.loads(args.out.read_text())["rows"]
+        rows = sorted([r for r in old if r["task"] not in fresh] + rows, key=lambda r: r["task"])
     args.out.write_text(json.dumps({"benchmark": "naive_to", "rows": rows, "provenance": provenance()}, indent=2))
     print(f"wrote {args.out}")
     return rows

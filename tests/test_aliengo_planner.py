@@ -205,3 +205,28 @@ def test_v1_moves_target_and_obstacle_by_velocity_times_duration(x64):
     s = task.split(y, params)._replace(com=y[14:16], com_velocity=jnp.zeros(2), obstacle=jnp.asarray([-3.0, 3.0]))
     at_target = task.join(s._replace(walls=jnp.asarray([5.0, 5.0, -5.0, -5.0])))
     np.testing.assert_allclose(task.terminal_cost(at_target, params), -50.0 * math.log1p(math.e) / 5.0, rtol=1e-9)
+
+
+@pytest.mark.parametrize("task_id", [V0, V1])
+def test_ilqr_and_ipopt_reach_the_same_plans(x64, task_id):
+    """iLQR (float64, tight tolerances) and IPOPT (the CasADi view, exact Hessians), both from the naive warm start
+    (standing still), find the same plans on a few rooms; IPOPT started at the iLQR plan cannot improve it."""
+    ipopt = pytest.importorskip("cacto_algo.trajopt.ipopt")
+    from cacto_algo.config import ILQRConfig
+    from cacto_algo.trajopt import solve_batch
+
+    task = cacto_envs.make_task(task_id)
+    params = task.default_params()
+    keys = jax.random.split(jax.random.PRNGKey(7), 3)
+    x0s = jax.vmap(lambda k: task.sample_initial_state(k, params))(keys)
+    sol = solve_batch(
+        task, x0s, params=params, config=ILQRConfig(max_iter=400, cost_rtol=1e-13, grad_tol=1e-9, compact=False)
+    )
+    assert np.all(np.asarray(sol.converged))
+    for b in range(3):
+        ref = ipopt.solve_ipopt(task, np.asarray(x0s[b]))
+        assert ref.success, ref.status
+        np.testing.assert_allclose(float(sol.cost[b]), ref.cost, rtol=1e-5)
+        np.testing.assert_allclose(np.asarray(sol.us[b]), ref.us, atol=1e-3)
+        polish = ipopt.solve_ipopt(task, np.asarray(x0s[b]), us_init=np.asarray(sol.us[b]))
+        assert polish.cost >= float(sol.cost[b]) - 1e-8 * abs(polish.cost)

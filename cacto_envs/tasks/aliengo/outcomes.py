@@ -34,6 +34,15 @@ PATH_SAMPLES = 8
 FALL_SPEED = 7.0
 #: Default distance [m] from the target at which it counts as reached.
 TOLERANCE = 0.15
+#: The fixed evaluation rooms: this many start states drawn with this seed (never a training run's draw).
+EVAL_ROOMS = 100
+EVAL_SEED = 1000
+
+
+def evaluation_rooms(task, params, n: int = EVAL_ROOMS, seed: int = EVAL_SEED) -> np.ndarray:
+    """The planner's evaluation set: ``n`` start states [n, state_dim] from the task's distribution, ``seed``."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), n)
+    return np.asarray(jax.vmap(lambda k: task.sample_initial_state(k, params))(keys))
 
 
 def phase_path(task, params, x: jax.Array, u: jax.Array, samples: int = PATH_SAMPLES):
