@@ -23,6 +23,7 @@ class TaskDefaults:
     actor_weight_decay: float = 1e-3
     critic_weight_decay: float = 1e-1
     to_budget: str = "calibrated"
+    to_warm_start_fallback: bool = False
 
 
 TASK_DEFAULTS: dict[str, TaskDefaults] = {
@@ -34,9 +35,16 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
     "CactoDubinsCar-v0": TaskDefaults(500, 200_000, 50, 2048, 2**16, actor_weight_decay=1e-2),
     "CactoManipulator-v0": TaskDefaults(550, 330_000, 50, 1024, 2**17),
     "CactoReacher-v0": TaskDefaults(250, 150_000, 62, 2048, 2**17),
-    "CactoAlienGoPlanner-v0": TaskDefaults(10_000, 750_000, 10, 512, 2**16, critic_weight_decay=1e-2),
+    # The LIPM is unstable: an early actor's rollouts diverge, so the actor-warm-started phases fall back to the
+    # naive warm start (standing still) problem by problem, and keep the naive p99 budget (the naive p50, 23, is
+    # the actor budget of the table: half the fallen-back solves would hit it).
+    "CactoAlienGoPlanner-v0": TaskDefaults(
+        10_000, 750_000, 10, 512, 2**16, critic_weight_decay=1e-2, to_budget="naive", to_warm_start_fallback=True
+    ),
     # not in the authors' code: v1 (moving target and obstacle) takes v0's row
-    "CactoAlienGoPlanner-v1": TaskDefaults(10_000, 750_000, 10, 512, 2**16, critic_weight_decay=1e-2),
+    "CactoAlienGoPlanner-v1": TaskDefaults(
+        10_000, 750_000, 10, 512, 2**16, critic_weight_decay=1e-2, to_budget="naive", to_warm_start_fallback=True
+    ),
     # not in the authors' code: our choice for the 1-D illustration (horizon 100 steps)
     "CactoToy1D-v0": TaskDefaults(100, 5_000, 25, 512, 2**15),
 }

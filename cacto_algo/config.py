@@ -183,6 +183,12 @@ class CactoConfig:
         evaluation. Same answers; compaction runs each solve ~2.5x faster but compiles one program per batch
         size it visits: measured on the point mass (300 problems, this CPU under load), 59 s for the first solve
         and 1.9 s after with it, 17 s and 4.9 s without. Off pays for runs of fewer than ~15 iterations.
+      to_warm_start_fallback: in the TO phases warm-started by the actor, let the naive warm start
+        (``task.naive_controls``) replace the actor's rollout of every problem where that rollout costs more or is
+        not finite (the metrics row logs the share of actor warm starts kept). Off by default (the papers' loop).
+        On for unstable systems, whose early actors' rollouts diverge: on the AlienGO planner's LIPM without it,
+        measured, 6% of the solves of the second TO phase and 0% of the next six succeeded, and one kept
+        solution of cost 1.6e10 wrecked the critic.
       reduced_fraction: N' = max(1, round(reduced_fraction * N)), the TO problems of every iteration after the
         first (CACTO-BIC: 0.25; 1.0 keeps N throughout).
       start_sampling: how the start states of the iterations after the first are drawn: "uniform" (from
@@ -217,6 +223,7 @@ class CactoConfig:
     updates_schedule: tuple[int, ...] = (1000, 4000, 7000, 10000, 13000, 15000)
     to_budget: str = "calibrated"
     to_compaction: bool = False
+    to_warm_start_fallback: bool = False
     reduced_fraction: float = 0.25
     start_sampling: str = "biased"
     oversampling: int = 10
@@ -274,6 +281,9 @@ class CactoConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.target_rate <= 1:
             raise ValueError(f"target_rate must be in (0, 1], got {self.target_rate}")
+        for name in ("to_compaction", "to_warm_start_fallback", "std_critic"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError(f"max_minutes must be > 0 (or None), got {self.max_minutes}")
 

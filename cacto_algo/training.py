@@ -41,6 +41,7 @@ from cacto_algo import buffer as replay
 from cacto_algo import checkpoint, evaluate, networks, sampling, update
 from cacto_algo.config import CactoConfig, ILQRConfig
 from cacto_algo.trajopt import solve_batch
+from cacto_envs import functional
 from cacto_envs.task import Params, Task
 
 #: Start states of the evaluation set of a task without a Hard Region grid (a fixed sample, seed 0).
@@ -149,21 +150,41 @@ def _to_phase(task, params, config, state: TrainState, iteration: int):
     """Draw the start states, warm-start and solve them.
 
     Returns:
-      (solution, keep mask, new key, warm start, budget config, BiasedSample or None).
+      (solution, keep mask, new key, warm start, budget config, BiasedSample or None, the share of actor warm
+      starts kept by ``phase_warm_starts`` (None in a naive phase)).
     """
     key, k_starts = jax.random.split(state.key)
     scores = None
     if config.start_sampling == "biased" and iteration > 0:
         scores = sampling.std_critic_scores(config.network, state.nets, task, params)
     x0s, pick = phase_start_states(task, params, config, iteration, k_starts, scores)
-    warm, us_init = "naive", None
+    warm, us_init, kept = "naive", None, None
     if iteration > 0:
         warm = "actor"
         policy = networks.make_policy(config.network, state.nets.actor, state.nets.normalizer)
-        us_init = evaluate.policy_warm_starts(task, policy, x0s, params)
+        us_init, kept = phase_warm_starts(
+            task, params, config, x0s, evaluate.policy_warm_starts(task, policy, x0s, params)
+        )
     ilqr = phase_ilqr_config(task, config, warm)
     sol = solve_batch(task, x0s, us_init, params=params, config=ilqr)
-    return sol, np.asarray(sol.success), key, warm, ilqr, pick
+    return sol, np.asarray(sol.success), key, warm, ilqr, pick, kept
+
+
+def phase_warm_starts(task: Task, params: Params, config: CactoConfig, x0s, actor_us) -> tuple[jax.Array, float]:
+    """The warm starts [N, T, m] of an actor-warm-started TO phase and the share of them that are the actor's.
+
+    The actor's rollouts ``actor_us``, except (``config.to_warm_start_fallback``) where the naive warm start
+    (``task.naive_controls``) has the lower objective or the actor's is not finite.
+    """
+    actor_us = jnp.asarray(actor_us)
+    if not config.to_warm_start_fallback:
+        return actor_us, 1.0
+    x0s = jnp.asarray(x0s, actor_us.dtype)
+    naive_us = jax.vmap(task.naive_controls, in_axes=(0, None))(x0s, params).astype(actor_us.dtype)
+    objective = jax.vmap(lambda x0, us: functional.objective(task, params, x0, us))
+    j_actor, j_naive = objective(x0s, actor_us), objective(x0s, naive_us)
+    use_actor = jnp.isfinite(j_actor) & (j_actor <= j_naive)
+    return jnp.where(use_actor[:, None, None], actor_us, naive_us), float(jnp.mean(use_actor))
 
 
 def phase_start_states(task: Task, params: Params, config: CactoConfig, iteration: int, key: jax.Array, log_variance):
@@ -317,7 +338,7 @@ def train(
         while prog.updates < config.total_updates:
             i = prog.iteration
             t_iter = time.perf_counter()
-            sol, keep, key, warm, ilqr, pick = _to_phase(task, params, config, state, i)
+            sol, keep, key, warm, ilqr, pick, actor_kept = _to_phase(task, params, config, state, i)
             t_to = time.perf_counter() - t_iter
             if pick is not None and run_dir is not None:
                 _plot_selection(task, params, config, state.nets, pick, i, run_dir)
@@ -380,6 +401,7 @@ def train(
                 "to_failed": prog.to_failed,
                 "to_success_rate": float(keep.mean()),
                 "to_warm_start": warm,
+                "to_actor_warm_start_share": actor_kept,
                 "to_batch": int(keep.size),
                 "to_start_sampling": "biased" if pick is not None else "uniform",
                 "to_max_iter": ilqr.max_iter,

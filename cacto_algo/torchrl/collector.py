@@ -170,6 +170,7 @@ class TrajOptCollector:
         if i > 0:
             warm = "actor"
             us_init = jnp.asarray(self.policy_controls(torch.as_tensor(np.asarray(x0s, np.float32))).numpy())
+            us_init, _ = training.phase_warm_starts(task, params, config, x0s, us_init)
         ilqr = training.phase_ilqr_config(task, config, warm)
         sol = solve_batch(task, x0s, us_init, params=params, config=ilqr)
         keep = np.asarray(sol.success)
