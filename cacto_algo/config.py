@@ -45,7 +45,8 @@ class ILQRConfig:
       require_convergence: ``success`` needs the problem to stop on its own criterion before the cap.
       exploit_sparsity: differentiate the costs only with respect to the coordinates they read and
         eigen-decompose only that block (found by probing, re-checked densely at the solution, with a dense
-        re-solve if the probe missed an entry). Speed only.
+        re-solve if the probe missed an entry). Speed only; taken only where the costs read at most 85% of the
+        coordinates (``ilqr.SPARSE_MAX_USED``).
       compact: move the still-running problems to a smaller batch as others stop (speed only: a problem's
         arithmetic is the same in any batch, up to the last-bit rounding of differently vectorized kernels).
       compact_every: iterations between two checks of the running count (each check syncs with the host).

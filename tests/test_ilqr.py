@@ -274,7 +274,15 @@ def test_value_gradient_matches_finite_differences():
 # ---- every registered task ---------------------------------------------------------------------------------
 
 
-@pytest.mark.parametrize("task_id", cacto_envs.list_tasks())
+# CactoAlienGoPlanner-v1's iLQR compiles for ~40 s on this CPU (v0, the same code with 6 fewer state
+# coordinates, runs in the default set): slow.
+_SLOW_TO_COMPILE = {"CactoAlienGoPlanner-v1"}
+
+
+@pytest.mark.parametrize(
+    "task_id",
+    [pytest.param(t, marks=pytest.mark.slow) if t in _SLOW_TO_COMPILE else t for t in cacto_envs.list_tasks()],
+)
 def test_every_registered_task_solves(task_id):
     task = cacto_envs.make_task(task_id)
     x0s = _starts(task, 3, seed=1)

@@ -94,6 +94,10 @@ class CostStructure:
     u_used: tuple[int, ...]
     xT_used: tuple[int, ...]
 
+    def used_fraction(self, task: Task) -> float:
+        """The share of the n + m state and control coordinates that the running cost reads."""
+        return (len(self.x_used) + len(self.u_used)) / (task.state_dim + task.control_dim)
+
     @classmethod
     def dense(cls, task: Task) -> CostStructure:
         n, m = task.state_dim, task.control_dim

@@ -166,6 +166,13 @@ def _iteration(task: Task, config: ILQRConfig, structure, params: Params, s: Loo
     )
 
 
+#: The sparse path pays only when the costs skip enough coordinates: above this share of the n + m coordinates
+#: used, the dense derivatives are taken. Measured on CactoAlienGoPlanner-v0 (its cost reads 21 of 23),
+#: 512 problems x 40 iterations: sparse 207 s to compile and 6.3 s to run, dense 86 s and 4.1 s. Every other
+#: built-in task reads 50-80% and stays sparse.
+SPARSE_MAX_USED = 0.85
+
+
 @functools.partial(jax.jit, static_argnames=("task", "config", "structure"), donate_argnames=("state",))
 def _run(task: Task, config: ILQRConfig, structure, params: Params, state: LoopState, it_stop: jax.Array) -> LoopState:
     """Iterate the bucket until every problem stopped, or iteration ``it_stop`` (traced: no recompile)."""
@@ -311,7 +318,7 @@ def solve_batch(
     structure = None
     if config.exploit_sparsity:
         structure = derivatives.cost_structure(task, _concrete_params(task, params))
-        if structure == derivatives.CostStructure.dense(task):
+        if structure.used_fraction(task) > SPARSE_MAX_USED:
             structure = None
     x_last, u_last, place = sharding.to_batch_last(x0s, us_init)
     host = _solve_last(task, config, structure, params, x_last, u_last, place)

@@ -106,7 +106,7 @@ class AlienGoPlanner(Task):
       | 4-5   | CoM c                | m    | uniform in the room                                  |
       | 6-7   | CoM velocity c'      | m/s  | U(+-0.7) x U(+-0.3)                                  |
       | 8-9   | obstacle centre o    | m    | uniform in the room                                  |
-      | 10-13 | walls x+, y+, x-, y- | m    | see room.sample_walls (sides 2-10 m, >= 1 m from c*) |
+      | 10-13 | walls x+, y+, x-, y- | m    | see room.walls_from_uniforms (sides 2-10 m, >= 1 m from c*) |
       | 14    | |c - o|              | m    | (derived)                                            |
       | 15    | |c - c*|             | m    | (derived)                                            |
       | 16    | k (phase index)      | -    | 0; the time component, dt = 1 phase                  |
@@ -147,7 +147,7 @@ class AlienGoPlanner(Task):
       * start states ARE feasibility-filtered (the contract: ``sample_initial_state`` is feasible). Also redrawn:
         rooms whose obstacle leaves no collision-free pose at the target (the trunk at c* inside the obstacle's
         keep-out): no plan can succeed there.
-      * the second room half mirrors the first (room.sample_walls).
+      * the second room half mirrors the first (room.walls_from_uniforms).
       * distances are sqrt(|d|^2 + 1e-12), so that their derivative stays finite at zero distance.
 
     Version history: v0 -- the numbers of the authors' code (reference/aliengo.md), decisions above.
@@ -268,23 +268,30 @@ class AlienGoPlanner(Task):
         u_max = params.u_max
 
         def draw(k):
-            k_walls, k_com, k_obs, k_front, k_rear, k_vel, k_target, k_obs_vel, k_start = jax.random.split(k, 9)
-            walls = room.sample_walls(k_walls)
+            # every number from one PRNG call (each call is a threefry kernel to compile: 9 of them took 3 s)
+            z = jax.random.uniform(k, (room.WALL_UNIFORMS + 18,))
+            walls = room.walls_from_uniforms(z[: room.WALL_UNIFORMS])
+            z = z[room.WALL_UNIFORMS :]
             vlim = params.velocity_limit
-            zero = jnp.zeros(2)
+            zero = jnp.zeros(2, walls.dtype)
+
+            def between(zi, bound):  # U(-bound, bound)
+                return (2.0 * zi - 1.0) * bound
+
+            moving = self.moving
             return self.join(
                 PlanState(
-                    front_offset=jax.random.uniform(k_front, (2,), minval=-u_max[0:2], maxval=u_max[0:2]),
-                    rear_offset=jax.random.uniform(k_rear, (2,), minval=-u_max[2:4], maxval=u_max[2:4]),
-                    com=room.uniform_in_room(k_com, walls),
-                    com_velocity=jax.random.uniform(k_vel, (2,), minval=-vlim, maxval=vlim),
-                    obstacle=room.uniform_in_room(k_obs, walls),
+                    front_offset=between(z[0:2], u_max[0:2]),
+                    rear_offset=between(z[2:4], u_max[2:4]),
+                    com=room.point_in_room(z[4:6], walls),
+                    com_velocity=between(z[6:8], vlim),
+                    obstacle=room.point_in_room(z[8:10], walls),
                     walls=walls,
                     target=params.target.astype(walls.dtype)
-                    + (self._speed(k_start, self.target_spread) if self.moving else 0.0),
-                    target_velocity=self._speed(k_target, self.target_speed) if self.moving else zero,
-                    obstacle_velocity=self._speed(k_obs_vel, self.obstacle_speed) if self.moving else zero,
-                    k=jnp.zeros(()),
+                    + (between(z[10:12], self.target_spread) if moving else 0.0),
+                    target_velocity=between(z[12:14], self.target_speed) if moving else zero,
+                    obstacle_velocity=between(z[14:16], self.obstacle_speed) if moving else zero,
+                    k=jnp.zeros((), walls.dtype),
                 )
             )
 
@@ -292,10 +299,6 @@ class AlienGoPlanner(Task):
             return self.is_feasible(x, params) & self.target_is_clear(x, params)
 
         return rejection_sample(key, draw, accept)
-
-    @staticmethod
-    def _speed(key, speed):
-        return jax.random.uniform(key, (2,), minval=-speed, maxval=speed)
 
 
 @dataclasses.dataclass(frozen=True)

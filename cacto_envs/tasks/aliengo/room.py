@@ -86,32 +86,38 @@ def collision_free(com, obstacle, walls) -> jax.Array:
     return inside & clear & jnp.all(wall_shapes(z, walls, 2) <= 0.0)
 
 
-def sample_walls(key, min_wall: float = 1.0, max_side: float = 10.0) -> jax.Array:
-    """Walls (x+, y+, x-, y-) of a random room around the origin: sides 2 to 10 m, each wall >= 1 m away.
+#: How many U(0, 1) numbers ``walls_from_uniforms`` reads.
+WALL_UNIFORMS = 5
 
-    Two equally likely halves (the authors' code gives each half of a batch one of them; drawn per room here,
-    which is the same distribution):
+
+def walls_from_uniforms(z, min_wall: float = 1.0, max_side: float = 10.0) -> jax.Array:
+    """Walls (x+, y+, x-, y-) of a random room around the origin from z ~ U(0, 1)^5: sides 2 to 10 m, each wall
+    >= 1 m away.
+
+    Two equally likely halves (z[0] < 0.5 picks A; the authors' code gives each half of a batch one of them;
+    drawn per room here, which is the same distribution):
       A: x+, y+ ~ U(1, 9),  x-, y- ~ U(x+ - 10, -1)
       B: x-, y- ~ U(-9, -1), x+, y+ ~ U(1, x- + 10)      (decision: the mirror image of A; the authors' B,
                                                            x- ~ U(-10, -1), x+ ~ U(1, 9 + x-), is an empty
                                                            interval for x- < -8)
+    (Uniforms in, not a key: the task draws all its start-state numbers with one PRNG call, which keeps its
+    compilation short.)
     """
-    k_half, k_first, k_second = jax.random.split(key, 3)
-    first = jax.random.uniform(k_first, (2,), minval=min_wall, maxval=max_side - min_wall)
-    fraction = jax.random.uniform(k_second, (2,))
+    first = min_wall + z[1:3] * (max_side - 2.0 * min_wall)
+    fraction = z[3:5]
     # A: the positive walls first, then the negative ones between (x+ - 10) and -1.
     plus_a = first
     minus_a = (plus_a - max_side) + fraction * (max_side - min_wall - plus_a)
     # B: its mirror image.
     minus_b = -first
     plus_b = min_wall + fraction * (minus_b + max_side - min_wall)
-    half_a = jax.random.bernoulli(k_half)
+    half_a = z[0] < 0.5
     plus = jnp.where(half_a, plus_a, plus_b)
     minus = jnp.where(half_a, minus_a, minus_b)
     return jnp.concatenate([plus, minus])
 
 
-def uniform_in_room(key, walls) -> jax.Array:
-    """A point [2] uniform in the room's rectangle."""
+def point_in_room(z, walls) -> jax.Array:
+    """The point [2] of the room's rectangle at z ~ U(0, 1)^2 (uniform in the room)."""
     low, high = walls[2:4], walls[0:2]
-    return low + jax.random.uniform(key, (2,)) * (high - low)
+    return low + z * (high - low)
