@@ -114,11 +114,13 @@ def training_curve(run_dir: Path) -> dict:
     alone = [r["eval"]["policy"]["policy_alone_cost"] for r in evals]
     to_cost = [r["eval"]["policy"]["mean_cost"] for r in evals]
     naive = evals[-1]["eval"]["naive"]["mean_cost"] if evals else None
+    # a non-finite cost (a rollout that fell) is stored as null
+    finite = [a for a in alone if a is not None]
     converged_at = None
-    if evals:
-        best = min(alone)
+    if finite and naive is not None:
+        best = min(finite)
         threshold = best + 0.05 * abs(naive - best)
-        converged_at = next(ti for ti, a in zip(t, alone) if a <= threshold)
+        converged_at = next(ti for ti, a in zip(t, alone) if a is not None and a <= threshold)
     return {
         "wall_seconds": t,
         "updates": [r["updates"] for r in evals],
@@ -203,7 +205,12 @@ def _plots(task, params, plan_rows, walk_rows, curve, out: Path, n_rooms: int = 
 
 
 def _strip(rows: dict) -> dict:
-    return {k: {kk: vv for kk, vv in v.items() if not kk.startswith("_")} for k, v in rows.items()}
+    """The rows without their arrays, a non-finite number (a plan that fell) as null."""
+
+    def clean(v):
+        return None if isinstance(v, float) and not np.isfinite(v) else v
+
+    return {k: {kk: clean(vv) for kk, vv in v.items() if not kk.startswith("_")} for k, v in rows.items()}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -230,3 +230,55 @@ def test_ilqr_and_ipopt_reach_the_same_plans(x64, task_id):
         np.testing.assert_allclose(np.asarray(sol.us[b]), ref.us, atol=1e-3)
         polish = ipopt.solve_ipopt(task, np.asarray(x0s[b]), us_init=np.asarray(sol.us[b]))
         assert polish.cost >= float(sol.cost[b]) - 1e-8 * abs(polish.cost)
+
+
+def test_outcomes_collisions_reaching_and_the_receding_walk():
+    from cacto_envs.tasks.aliengo import outcomes
+
+    task = cacto_envs.make_task(V0)
+    params = task.default_params()
+    x0 = _state(task, params, com=[1.0, 0.0], obstacle=[-3.0, 3.0])
+    # standing still at 1 m: never reaches, never collides
+    still = task.naive_controls(x0, params)
+    xs = functional.rollout(task, params, x0, still)
+    o = outcomes.outcome(task, params, xs[None], still[None])
+    assert not o.reached[0] and not o.collided[0] and not o.success[0] and o.phases_to_target[0] == -1
+    np.testing.assert_allclose(o.final_distance[0], 1.0, rtol=1e-6)
+    # at the target: reached at phase 0, a success
+    x_at = _state(task, params)
+    xs = functional.rollout(task, params, x_at, still)
+    o = outcomes.outcome(task, params, xs[None], still[None])
+    assert o.success[0] and o.phases_to_target[0] == 0
+    # an obstacle on the trunk: a collision from the start, so no success even at the target
+    x_hit = _state(task, params, obstacle=[0.2, 0.0])
+    xs = functional.rollout(task, params, x_hit, still)
+    o = outcomes.outcome(task, params, xs[None], still[None])
+    assert o.collided[0] and o.reached[0] and not o.success[0]
+    # the CoM path inside a phase is checked, not only the phase ends: from (-1, 0) at 3.5 m/s with the CoP under
+    # the CoM, c(t) = c0 + (v / w) sinh(w t) ends one phase (0.375 s) at (1.0, 0): both ends clear of the obstacle
+    # at the origin, the path through it
+    u = jnp.zeros(6)
+    x = _state(task, params, com=[-1.0, 0.0], com_velocity=[3.5, 0.0], obstacle=[0.0, 0.0])
+    y = task.dynamics(x, u, params)
+    assert bool(task.is_feasible(x, params)) and bool(task.is_feasible(y, params))
+    w = float(lipm.omega(9.81, 0.5))
+    np.testing.assert_allclose(y[4], -1.0 + 3.5 / w * np.sinh(w * 0.375), rtol=1e-6)
+    path, _ = outcomes.phase_path(task, params, x, u, samples=8)
+    assert path.shape == (8, 2)
+    np.testing.assert_allclose(path[-1], y[4:6], rtol=1e-6)
+    collisions = outcomes.plan_collisions(task, params, jnp.stack([x, y]), u[None])
+    np.testing.assert_array_equal(collisions, [False, True])
+    # the walk: the controller sees the phase index mod 2; the true index keeps counting
+    seen = []
+
+    def controller(xs, j):
+        seen.append(np.asarray(xs[:, -1]))
+        return jnp.broadcast_to(still[0], (xs.shape[0], 6))
+
+    xs, us = outcomes.walk(task, params, jnp.stack([x0, x_at]), controller, phases=5)
+    assert xs.shape == (2, 6, 17) and us.shape == (2, 5, 6)
+    np.testing.assert_array_equal(np.concatenate(seen), [0, 0, 1, 1, 0, 0, 1, 1, 0, 0])
+    np.testing.assert_array_equal(xs[0, :, -1], np.arange(6))
+    rooms = outcomes.evaluation_rooms(task, params, 5)
+    np.testing.assert_array_equal(rooms, outcomes.evaluation_rooms(task, params, 5))  # fixed
+    assert rooms.shape == (5, 17)
