@@ -111,6 +111,11 @@ class AlienGoPlanner(Task):
       | 15    | |c - c*|             | m    | (derived)                                            |
       | 16    | k (phase index)      | -    | 0; the time component, dt = 1 phase                  |
 
+    Observation (18): the state, then the stance pair's sign cos(pi k) (+1 in even phases, FL + RR; -1 in odd
+    ones, FR + RL). Which pair stands flips the lateral geometry (the shoulders' y = +-0.051 m, more than the
+    +-0.05 m an offset may move a foot), so a policy must know it; as a parity of k it would be a zigzag that an
+    MLP learns poorly from k itself.
+
     Action (m = 6), physical units (Gymnasium: Box(-1, 1) mapped linearly to these bounds):
       | index | name                        | bounds        | meaning                                  |
       |-------|-----------------------------|---------------|------------------------------------------|
@@ -200,6 +205,11 @@ class AlienGoPlanner(Task):
 
     def control_bounds(self, params):
         return -params.u_max, params.u_max
+
+    def observation(self, x, params):
+        """The state and the stance pair's sign cos(pi k) (+1: FL + RR stand, -1: FR + RL), appended last."""
+        del params
+        return jnp.concatenate([x, jnp.reshape(lipm.pair_sign(x[-1]), (1,))])
 
     def naive_controls(self, x0, params):
         """Standing still: zero controls but phases of zero duration (u5 = -nominal_duration), see the decisions."""
@@ -320,7 +330,8 @@ class AlienGoPlannerMoving(AlienGoPlanner):
       | 21    | |c - c*|              | m    | (derived)          |
       | 22    | k (phase index)       | -    | 0                  |
 
-    Action, cost, episode and decisions: those of v0, with c* the moving target (the goal valley and the
+    Observation (24): the state and the stance pair's sign, as in v0. Action, cost, episode and decisions: those
+    of v0, with c* the moving target (the goal valley and the
     distance term follow it; the feasibility check follows the obstacle).
 
     Version history: v1 -- v0 with a moving target and obstacle.
