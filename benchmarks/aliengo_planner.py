@@ -17,7 +17,8 @@ seed's draw):
     cost to the run's best policy-alone cost.
 
 Writes benchmarks/results/aliengo_planner_cpu.json and benchmarks/results/plots/aliengo_planner/ (plans.png,
-walks.png, training.png, walk.gif).
+walks.png, training.png, walk.gif: the successful walk that starts farthest from the target, of the walker with
+the highest success rate).
 """
 
 from __future__ import annotations
@@ -195,13 +196,17 @@ def _plots(task, params, plan_rows, walk_rows, curve, out: Path, n_rooms: int = 
         fig.tight_layout()
         fig.savefig(out / "training.png", dpi=80)
 
-    # the animation of one walk: the first room the policy-warm-started MPC walk reaches
-    xs, us = walk_rows["policy-warm-started TO (MPC)"]["_trajectories"]
+    # the animation of one walk: of the walker with the highest success rate, the successful walk that starts
+    # farthest from the target
+    best = max(walk_rows, key=lambda k: walk_rows[k]["success_rate"])
+    xs, us = walk_rows[best]["_trajectories"]
     o = outcomes.outcome(task, params, xs, us)
-    i = int(np.argmax(o.success)) if o.success.any() else 0
+    start_distance = np.linalg.norm(xs[:, 0, 4:6] - np.asarray(params.target), axis=-1)
+    i = int(np.argmax(np.where(o.success, start_distance, -1.0))) if o.success.any() else 0
     last = int(o.phases_to_target[i]) + 2 if o.success[i] else xs.shape[1]
     frames = planner_render.animation_frames(task, params, xs[i, :last], us[i, : last - 1], frames_per_phase=4)
     planner_render.write_animation(out / "walk.gif", frames, fps=12)
+    print(f"walk.gif: {best}, room {i}, {last - 1} phases", file=sys.stderr)
 
 
 def _strip(rows: dict) -> dict:

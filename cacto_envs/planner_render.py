@@ -48,6 +48,16 @@ def draw_room(ax, walls, obstacle, target, obstacle_end=None) -> None:
     ax.set_aspect("equal")
 
 
+def trunk_patch(com, **style) -> Rectangle:
+    """The trunk's collision rectangle (+-0.31 x +-0.15 m around the CoM, no yaw) as a matplotlib patch."""
+    return Rectangle(
+        (com[0] - lipm.BODY_HALF_LENGTH, com[1] - lipm.BODY_HALF_WIDTH),
+        2 * lipm.BODY_HALF_LENGTH,
+        2 * lipm.BODY_HALF_WIDTH,
+        **style,
+    )
+
+
 def plan_geometry(task, params, xs, us) -> dict:
     """The drawable parts of a plan xs [P+1, n], us [P, m]: the CoM's continuous path [S, 2], the CoM at the phase
     ends [P+1, 2], the stance feet of each phase [P, 2, 2] (front, rear), the CoP of each phase [P, 2]."""
@@ -78,16 +88,7 @@ def draw_plan(ax, task, params, xs, us, color="tab:blue", label=None, feet=True,
             ax.plot(pair[:, 0], pair[:, 1], marker="o", markersize=3, color=c, linestyle="none", alpha=0.9)
     if trunk:
         for com, alpha in ((g["coms"][0], 0.35), (g["coms"][-1], 0.8)):
-            ax.add_patch(
-                Rectangle(
-                    (com[0] - lipm.BODY_HALF_LENGTH, com[1] - lipm.BODY_HALF_WIDTH),
-                    2 * lipm.BODY_HALF_LENGTH,
-                    2 * lipm.BODY_HALF_WIDTH,
-                    facecolor="none",
-                    edgecolor=color,
-                    alpha=alpha,
-                )
-            )
+            ax.add_patch(trunk_patch(com, facecolor="none", edgecolor=color, alpha=alpha))
 
 
 def draw_scene(ax, task, params, plans: Sequence[tuple[np.ndarray, np.ndarray, str, str]], title="") -> None:
@@ -140,15 +141,7 @@ def animation_frames(task, params, xs, us, frames_per_phase: int = 6, size=(480,
             color = PAIR_COLORS[int(round(float(x[-1]))) % 2]
             ax.plot(pair[:, 0], pair[:, 1], color=color, marker="o", linewidth=1.2)
             ax.plot(*g["cops"][j], marker="x", color="black")
-            ax.add_patch(
-                Rectangle(
-                    (com[0] - lipm.BODY_HALF_LENGTH, com[1] - lipm.BODY_HALF_WIDTH),
-                    2 * lipm.BODY_HALF_LENGTH,
-                    2 * lipm.BODY_HALF_WIDTH,
-                    facecolor="tab:blue",
-                    alpha=0.5,
-                )
-            )
+            ax.add_patch(trunk_patch(com, facecolor="tab:blue", alpha=0.5))
             ax.set_title(f"{task.id}  phase {j + 1}/{len(us)}", fontsize=9)
             fig.tight_layout()
             canvas.draw()

@@ -282,3 +282,22 @@ def test_outcomes_collisions_reaching_and_the_receding_walk():
     rooms = outcomes.evaluation_rooms(task, params, 5)
     np.testing.assert_array_equal(rooms, outcomes.evaluation_rooms(task, params, 5))  # fixed
     assert rooms.shape == (5, 17)
+
+
+def test_plan_drawings_and_animation(tmp_path):
+    from cacto_envs import planner_render
+
+    task = cacto_envs.make_task(V1)
+    params = task.default_params()
+    x0 = task.sample_initial_state(jax.random.PRNGKey(2), params)
+    us = jnp.zeros((3, 6))
+    xs = functional.rollout(task, params, x0, us)
+    g = planner_render.plan_geometry(task, params, xs, us)
+    assert g["feet"].shape == (3, 2, 2) and g["cops"].shape == (3, 2) and g["coms"].shape == (4, 2)
+    np.testing.assert_allclose(g["path"][-1], xs[-1, 4:6], rtol=1e-5)
+    picture = planner_render.render_plan(task, params, xs, size=(160, 160), us=us)
+    assert picture.shape == (160, 160, 3) and picture.dtype == np.uint8 and picture.std() > 0
+    frames = planner_render.animation_frames(task, params, xs, us, frames_per_phase=2, size=(120, 120))
+    assert len(frames) == 6 and frames[0].shape == (120, 120, 3)
+    path = planner_render.write_animation(tmp_path / "plan.gif", frames, fps=4)
+    assert path.stat().st_size > 0
