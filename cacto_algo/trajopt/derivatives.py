@@ -108,7 +108,8 @@ def cost_structure(task: Task, params: Params | None = None, n_probes: int = 64,
     """The coordinates with a nonzero cost gradient or Hessian row at any probe point (float64, outside jit).
 
     Probe points: start states of ``task.sample_initial_state``, perturbed by normals of scale 1 and 10 in
-    every coordinate, with controls uniform in 1.5 times the control bounds. Cached per (task, params object).
+    every coordinate, and half as many again perturbed by 0.1, with controls uniform in 1.5 times the control
+    bounds. Cached per (task, params object).
     """
     params = task.default_params() if params is None else params
     return _probe(task, _ByIdentity(params), n_probes, seed)
@@ -161,9 +162,25 @@ def _probe_derivatives(task: Task, params: Params, key: jax.Array, n_probes: int
     x0 = jax.vmap(task.sample_initial_state, in_axes=(0, None))(jax.random.split(k_x, n_probes), params)
     scale = jnp.where(jnp.arange(n_probes) % 2 == 0, 1.0, 10.0)[:, None]
     xs = jnp.asarray(x0, jnp.float64) + scale * jax.random.normal(k_noise, (n_probes, n), jnp.float64)
+    # and half as many start states moved by only 0.1: the large moves put a state's parts (the AlienGO
+    # planner's CoM and obstacle) so far apart that a sharp cost term (softplus_50 of the obstacle shape)
+    # underflows to an exact zero at every probe, and the structure then misses the obstacle's coordinates
+    k_near, k_near_noise = jax.random.split(jax.random.fold_in(k_x, 1))
+    n_near = max(1, n_probes // 2)
+    near = jax.vmap(task.sample_initial_state, in_axes=(0, None))(jax.random.split(k_near, n_near), params)
+    near = jnp.asarray(near, jnp.float64) + 0.1 * jax.random.normal(k_near_noise, (n_near, n), jnp.float64)
+    xs = jnp.concatenate([xs, near])
     low, high = (jnp.asarray(b, jnp.float64) for b in task.control_bounds(params))
     mid, half = 0.5 * (low + high), 0.75 * (high - low)
     us = jax.random.uniform(k_u, (n_probes, task.control_dim), jnp.float64, mid - half, mid + half)
+    us = jnp.concatenate(
+        [
+            us,
+            jax.random.uniform(
+                jax.random.fold_in(k_u, 1), (n_near, task.control_dim), jnp.float64, mid - half, mid + half
+            ),
+        ]
+    )
     run = lambda x, u: task.running_cost(x, u, params)  # noqa: E731
     term = lambda x: task.terminal_cost(x, params)  # noqa: E731
     gx, gu = jax.vmap(jax.grad(run, argnums=(0, 1)))(xs, us)
