@@ -207,7 +207,8 @@ def test_v1_moves_target_and_obstacle_by_velocity_times_duration(x64):
     np.testing.assert_allclose(task.terminal_cost(at_target, params), -50.0 * math.log1p(math.e) / 5.0, rtol=1e-9)
 
 
-@pytest.mark.parametrize("task_id", [V0, pytest.param(V1, marks=pytest.mark.slow)])  # v1: 54 s, mostly compiling
+@pytest.mark.slow  # 28 s (v0) and 54 s (v1), mostly compiling; tests/test_ilqr.py solves v0 in the default run
+@pytest.mark.parametrize("task_id", [V0, V1])
 def test_ilqr_and_ipopt_reach_the_same_plans(x64, task_id):
     """iLQR (float64, tight tolerances) and IPOPT (the CasADi view, exact Hessians), both from the naive warm start
     (standing still), find the same plans on a few rooms; IPOPT started at the iLQR plan cannot improve it."""
