@@ -35,6 +35,7 @@ import jax.numpy as jnp
 import numpy as np
 from tqdm import tqdm
 
+import cacto_envs
 from cacto_algo import evaluate, training
 from cacto_algo.config import ILQRConfig
 from cacto_algo.trajopt import solve_batch
@@ -231,7 +232,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--rooms and --walk-phases must be positive")
     run_dir = Path(args.run)
     result = training.load_run(run_dir)
-    task = training._resolve_task(result.task_id)
+    task = cacto_envs.make_task(result.task_id)
     params = task.default_params()
     policy = result.policy()
     x0s = outcomes.evaluation_rooms(task, params, args.rooms)
@@ -243,7 +244,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         "task": task.id,
         "run": str(run_dir),
-        "algo": result.config.algo if hasattr(result.config, "algo") else None,
+        "algo": result.config.algo,
         "rooms": args.rooms,
         "eval_seed": outcomes.EVAL_SEED,
         "walk_phases": args.walk_phases,
