@@ -106,6 +106,29 @@ def make_policy_fn(cfg: CaTPPOConfig):
     return ppo_networks.make_inference_fn(make_networks(cfg, tracking.OBSERVATION_DIM, tracking.ACTION_DIM))
 
 
+def load_policy(checkpoint: str | Path):
+    """The deterministic tracking policy of a run's checkpoint (``OUT/checkpoint.pkl`` of this script, or its run
+    directory): a jitted ``observation [69] -> action [12]`` for CactoAlienGoTracking-v0 and the hierarchy."""
+    checkpoint = Path(checkpoint)
+    if checkpoint.is_dir():
+        checkpoint = checkpoint / CHECKPOINT
+    if not checkpoint.exists():
+        raise FileNotFoundError(f"no CaT-PPO checkpoint at {checkpoint} (train one with python -m {__name__})")
+    with open(checkpoint, "rb") as f:
+        saved = pickle.load(f)
+    fields = {k: tuple(v) if isinstance(v, list) else v for k, v in saved["settings"]["ppo"].items()}
+    ts = saved["snapshot"].training_state
+    policy = make_policy_fn(CaTPPOConfig(**fields))((ts.normalizer_params, ts.params.policy), deterministic=True)
+    key = jax.random.PRNGKey(0)  # (a deterministic policy ignores it)
+    act = jax.jit(lambda obs: policy(obs, key)[0])
+
+    def tracking_policy(observation):
+        return np.asarray(act(jnp.asarray(observation, jnp.float32)))
+
+    tracking_policy.env_steps = int(saved["snapshot"].env_steps)
+    return tracking_policy
+
+
 def make_evaluator(env: tracking_env.AlienGoTrackingBraxEnv, cfg: CaTPPOConfig, n_envs: int):
     """A jitted ``evaluate(normalizer_params, policy_params, key) -> dict`` of the deterministic policy (module
     docstring), one episode per env on fresh random plans."""

@@ -35,6 +35,8 @@ del _task
 _gymnasium.register(
     id="CactoAlienGoTracking-v0", entry_point="cacto_envs.tasks.aliengo.tracking_env:AlienGoTrackingEnv"
 )
+# The hierarchy (the planner's phases walked in MuJoCo by a tracking policy): also a plain Gymnasium id.
+_gymnasium.register(id="CactoAlienGo-v0", entry_point="cacto_envs.tasks.aliengo.hierarchy:AlienGoHierarchyEnv")
 
 __all__ = [
     "Task",

@@ -63,11 +63,19 @@ def _render_request(mujoco, cache: dict, request: dict) -> np.ndarray:
     model, renderer = cache[key]
     data = mujoco.MjData(model)
     data.qpos[:] = request["qpos"]
-    data.qvel[:] = request["qvel"]
+    if len(request["qvel"]):
+        data.qvel[:] = request["qvel"]
     for name, xy in request["mocap"].items():
         data.mocap_pos[model.body_mocapid[model.body(name).id], :2] = xy
     mujoco.mj_forward(model, data)
-    renderer.update_scene(data, camera=request["camera"])
+    camera = request["camera"]
+    if isinstance(camera, dict):  # a free camera: lookat, distance, azimuth, elevation
+        free = mujoco.MjvCamera()
+        free.type = mujoco.mjtCamera.mjCAMERA_FREE
+        free.lookat[:] = camera["lookat"]
+        free.distance, free.azimuth, free.elevation = camera["distance"], camera["azimuth"], camera["elevation"]
+        camera = free
+    renderer.update_scene(data, camera=camera)
     scene = renderer.scene
     for geom_type, size, pos, rgba in request["geoms"]:
         if scene.ngeom < scene.maxgeom:
@@ -252,6 +260,59 @@ def _navigation_geoms(cost, scale: float) -> list:
     return geoms
 
 
+class SceneRenderer:
+    """A reusable offscreen renderer of any MJCF file (one worker process, kept between frames).
+
+    Args:
+      xml: the MJCF file's path.
+      size: (width, height) in pixels.
+
+    Raises:
+      RuntimeError: no headless OpenGL backend works (see :func:`gl_backend`).
+    """
+
+    def __init__(self, xml: str | os.PathLike, size: tuple[int, int] = (480, 480)):
+        self.xml = str(pathlib.Path(xml).resolve())
+        self.width, self.height = int(size[0]), int(size[1])
+        if self.width < 1 or self.height < 1:
+            raise ValueError(f"the picture size must be positive, got {size}")
+        self._worker = _Worker(gl_backend())
+
+    def render(self, qpos, qvel=None, *, camera: str | dict = CAMERA, mocap=None, geoms=(), segments=()):
+        """The picture (uint8 [H, W, 3]) of the model posed at qpos (and qvel, default zeros).
+
+        Args:
+          camera: a camera of the model by name, or a free camera as a dict with ``lookat`` [3], ``distance``,
+            ``azimuth`` and ``elevation`` (degrees).
+          mocap: {mocap body name: xy} to place mocap bodies.
+          geoms: extra scene geoms (pictures only), each (mjtGeom name, size [3], pos [3], rgba [4]).
+          segments: extra capsules (width, start [3], end [3], rgba [4]).
+        """
+        qpos = np.asarray(qpos, np.float64)
+        request = {
+            "xml": self.xml,
+            "width": self.width,
+            "height": self.height,
+            "camera": camera,
+            "qpos": qpos,
+            "qvel": np.zeros(0) if qvel is None else np.asarray(qvel, np.float64),
+            "mocap": {} if mocap is None else dict(mocap),
+            "geoms": list(geoms),
+            "segments": list(segments),
+        }
+        return self._worker.render(request)
+
+    def close(self) -> None:
+        """Stop the worker process."""
+        self._worker.close()
+
+    def __enter__(self) -> SceneRenderer:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+
 class MjcfRenderer:
     """A reusable offscreen renderer of one task's MJCF model (one worker process, kept between frames).
 
@@ -270,8 +331,7 @@ class MjcfRenderer:
         self.task = task
         self.width, self.height = int(size[0]), int(size[1])
         self.model = load_model(task)
-        self._xml = str(ASSETS / task.mjcf_asset)
-        self._worker = _Worker(gl_backend())
+        self._scene = SceneRenderer(ASSETS / task.mjcf_asset, size)
 
     def render(self, params: Params, x, trail=None) -> np.ndarray:
         """The picture (uint8 [H, W, 3]) of the model posed at state x; see :func:`render_mjcf`."""
@@ -291,22 +351,13 @@ class MjcfRenderer:
                 segments = [
                     (width, np.append(p, 0.0), np.append(q, 0.0), TRAIL_RGBA) for p, q in zip(points[:-1], points[1:])
                 ]
-        request = {
-            "xml": self._xml,
-            "width": self.width,
-            "height": self.height,
-            "camera": CAMERA,
-            "qpos": x[: model.nq],
-            "qvel": x[model.nq : model.nq + model.nv],
-            "mocap": mocap,
-            "geoms": geoms,
-            "segments": segments,
-        }
-        return self._worker.render(request)
+        return self._scene.render(
+            x[: model.nq], x[model.nq : model.nq + model.nv], camera=CAMERA, mocap=mocap, geoms=geoms, segments=segments
+        )
 
     def close(self) -> None:
         """Stop the worker process."""
-        self._worker.close()
+        self._scene.close()
 
     def __enter__(self) -> MjcfRenderer:
         return self

@@ -44,6 +44,9 @@ def _evaluate(readings, plan, t, action, memory, config):
     return tracking.evaluate(readings, plan, t, action, memory, config)
 
 
+_observation = jax.jit(tracking.observation)
+
+
 @functools.partial(jax.jit, static_argnames="config")
 def _joint_targets(action, config):
     return tracking.joint_targets(action, config)
@@ -94,18 +97,39 @@ class AlienGoTrackingEnv(gymnasium.Env):
         return evaluation
 
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """Options: ``plan`` (a TrotPlan; default a random one), ``base_xy`` (where the trunk stands, default the
+        origin: the home keyframe moved there)."""
         super().reset(seed=seed)
-        plan = (options or {}).get("plan")
+        options = options or {}
+        plan = options.get("plan")
         if plan is None:
             key = jax.random.key(int(self.np_random.integers(2**31 - 1)))
             plan = _random_plan(key, self.config.plan)
         self.plan = _float32(plan)
         mujoco.mj_resetDataKeyframe(self.model, self.data, self.model.key(robot.HOME_KEYFRAME).id)
+        base_xy = options.get("base_xy")
+        if base_xy is not None:
+            base_xy = np.asarray(base_xy, np.float64)
+            if base_xy.shape != (2,) or not np.isfinite(base_xy).all():
+                raise ValueError(f"base_xy must be 2 finite numbers, got {base_xy}")
+            self.data.qpos[0:2] = base_xy
         mujoco.mj_forward(self.model, self.data)
         self.t = 0.0
         self.memory = tracking.initial_memory()
         evaluation = self._evaluate(np.zeros(tracking.ACTION_DIM, np.float32))
         return np.asarray(evaluation.observation, np.float32), _info(evaluation)
+
+    def follow(self, plan: trot_plan.TrotPlan) -> np.ndarray:
+        """Go on from the current physical state under a new plan (the hierarchy's next phases): the plan's clock
+        restarts at 0, the memory (previous action, air times, contacts) carries over. Returns the observation
+        under the new plan."""
+        if self.plan is None:
+            raise RuntimeError("call reset() before follow()")
+        self.plan = _float32(plan)
+        self.t = 0.0
+        readings = _float32(tracking.readings_from_mujoco(self.ids, self.data))
+        observation = _observation(readings, self.plan, np.float32(0.0), self.memory.previous_action)
+        return np.asarray(observation, np.float32)
 
     def step(self, action):
         action = np.asarray(action, dtype=np.float64)
