@@ -63,3 +63,22 @@ def test_registered_as_a_gymnasium_id_outside_the_task_table():
     assert info["constraint_violations"].shape == (len(tracking.CONSTRAINTS),)
     assert "CactoAlienGoTracking-v0" not in cacto_envs.list_tasks()  # not a Task: the Task suites skip it
     env.close()
+
+
+def test_rgb_array_pictures_follow_the_robot():
+    from cacto_envs import mujoco_render
+
+    try:
+        mujoco_render.gl_backend()
+    except RuntimeError as err:
+        pytest.skip(f"no headless OpenGL backend here: {err}")
+    with pytest.raises(ValueError, match="render_mode"):
+        tracking_env.AlienGoTrackingEnv(render_mode="human")
+    env = gymnasium.make("CactoAlienGoTracking-v0", render_mode="rgb_array", size=(64, 48)).unwrapped
+    env.reset(seed=0)
+    first = env.render()
+    assert first.shape == (48, 64, 3) and first.dtype == np.uint8
+    for _ in range(10):
+        env.step(np.full(tracking.ACTION_DIM, 0.5, np.float32))
+    assert np.any(env.render() != first)
+    env.close()

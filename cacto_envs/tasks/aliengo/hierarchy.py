@@ -383,9 +383,7 @@ class AlienGoHierarchyEnv(gymnasium.Env):
             "azimuth": 90.0,
             "elevation": -89.0,
         }
-        base = self.tracker.data.qpos[0:3]
-        close_view = {"lookat": (base[0], base[1], 0.2), "distance": 1.6, "azimuth": 135.0, "elevation": -25.0}
-        return room_view, close_view
+        return room_view, tracking_env.follow_camera(self.tracker.data.qpos[0:3])
 
     def scene_geoms(self) -> tuple[list, list]:
         """The pictures' extra geoms (walls, obstacle, target, the next footholds) and segments (the trunk's path)."""

@@ -76,14 +76,25 @@ class AlienGoTrackingEnv(gymnasium.Env):
         config: the task's settings (default: ``tracking.TrackingConfig()``).
     """
 
-    metadata = {"render_modes": []}
+    metadata = {"render_modes": ["rgb_array"], "render_fps": 50}
 
-    def __init__(self, config: tracking.TrackingConfig | None = None):
+    def __init__(
+        self,
+        config: tracking.TrackingConfig | None = None,
+        render_mode: str | None = None,
+        size: tuple[int, int] = (480, 360),
+    ):
+        if render_mode is not None and render_mode not in self.metadata["render_modes"]:
+            raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         self.config = config = tracking.TrackingConfig() if config is None else config
+        self.render_mode = render_mode
+        self.size = (int(size[0]), int(size[1]))
+        self._renderer = None
         self.model = robot.load_model()
         self.data = mujoco.MjData(self.model)
         self.ids = tracking.ModelIds.of(self.model)
         self.control_dt = config.control_dt
+        self.metadata = {**self.metadata, "render_fps": int(round(1.0 / config.control_dt))}
         self.observation_space = gymnasium.spaces.Box(-np.inf, np.inf, (tracking.OBSERVATION_DIM,), np.float32)
         self.action_space = gymnasium.spaces.Box(-1.0, 1.0, (tracking.ACTION_DIM,), np.float32)
         self.plan: trot_plan.TrotPlan | None = None
@@ -148,6 +159,46 @@ class AlienGoTrackingEnv(gymnasium.Env):
         evaluation = self._evaluate(action.astype(np.float32))
         obs = np.asarray(evaluation.observation, np.float32)
         return obs, float(evaluation.reward), bool(evaluation.terminated), False, _info(evaluation)
+
+    def render(self):
+        """rgb_array: uint8 [H, W, 3], a view that follows the trunk; discs where the feet should be now (the
+        stance pair's footholds and the swinging feet's landing spots), a line to the trunk's target position."""
+        if self.render_mode is None:
+            gymnasium.logger.warn("render() without a render_mode: pass render_mode='rgb_array' to the env")
+            return None
+        if self.plan is None:
+            raise RuntimeError("call reset() before render()")
+        if self._renderer is None:
+            from cacto_envs.mujoco_render import SceneRenderer
+
+            self._renderer = SceneRenderer(robot.SCENE_XML, self.size)
+        ref = trot_plan.reference(self.plan, self.t)
+        geoms = [
+            ("mjGEOM_CYLINDER", (0.035, 0.035, 0.003), (*xy, 0.003), FOOTHOLD_RGBA[int(stance > 0.5)])
+            for xy, stance in zip(np.asarray(ref.foot_targets, np.float64), np.asarray(ref.stance))
+        ]
+        base = self.data.qpos[0:3]
+        target = np.asarray(ref.base, np.float64)
+        segments = [(0.01, (base[0], base[1], 0.01), (target[0], target[1], 0.01), TARGET_RGBA)]
+        return self._renderer.render(
+            self.data.qpos, self.data.qvel, camera=follow_camera(base), geoms=geoms, segments=segments
+        )
+
+    def close(self):
+        if self._renderer is not None:
+            self._renderer.close()
+            self._renderer = None
+        super().close()
+
+
+def follow_camera(base) -> dict:
+    """A free camera (mujoco_render.SceneRenderer) 1.6 m from the trunk at base [3], from behind and to the left."""
+    return {"lookat": (float(base[0]), float(base[1]), 0.2), "distance": 1.6, "azimuth": 135.0, "elevation": -25.0}
+
+
+#: Picture colours: the footholds of standing feet (1) and the landing spots of swinging ones (0); the target.
+FOOTHOLD_RGBA = {1: (0.95, 0.6, 0.1, 1.0), 0: (0.55, 0.2, 0.75, 1.0)}
+TARGET_RGBA = (0.17, 0.63, 0.17, 1.0)
 
 
 class TrackingState(NamedTuple):
