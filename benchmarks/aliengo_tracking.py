@@ -1,11 +1,17 @@
 """CaT-PPO on the AlienGO tracking task (issue 12 item 5, first half): the MJX env, a wall-time budget, checkpoints.
 
-    python -m benchmarks.aliengo_tracking --minutes 30 --out runs/aliengo-tracking [--resume]
+    python -m benchmarks.aliengo_tracking --minutes 30 --out runs/aliengo-tracking [--resume] [--backend mujoco]
 
 Trains ``baselines.cat.brax_ppo`` (Brax PPO's pieces with CaT's delta in the advantage and the reward) on
 ``AlienGoTrackingBraxEnv`` (MJX, random trot plans, a fresh plan every episode), with the CaT spec of the env's
 eight constraints (``tracking.CONSTRAINTS``: six soft with max_p 0.25, two hard with max_p 1). Training stops when
 the wall-time budget (``--minutes``, counted over all resumed runs, compiles included) is spent.
+
+``--backend mujoco`` trains the same learner (``baselines.cat.host_ppo``) on ``AlienGoTrackingVectorEnv`` instead:
+``--num-envs`` MuJoCo (C) simulations stepped on the host, one batched evaluation of the task; the evaluations run
+in MuJoCo too (``make_mujoco_evaluator``), and the results go to aliengo_tracking_mujoco_cpu.json and
+plots/aliengo_tracking_mujoco/. On a CPU it does several times more env steps per second than MJX (measured
+rates in the results' curve: env_steps against wall_s). Its resume restarts the env's episodes.
 
 After every epoch (``--epoch-steps`` training steps) the run writes, atomically (a temporary file, then
 ``os.replace``), ``OUT/checkpoint.pkl``: the learner, the batched env state (with CaT's running maxima), the PRNG
@@ -44,9 +50,11 @@ import jax.numpy as jnp
 import numpy as np
 from brax.training.agents.ppo import networks as ppo_networks
 
+from baselines.cat import host_ppo
 from baselines.cat.brax_ppo import CaTPPOConfig, CaTPPOSnapshot, make_networks, train
 from baselines.cat.core import CaTSpec
 from cacto_envs.tasks.aliengo import tracking, tracking_env
+from cacto_envs.tasks.aliengo.tracking_vector import AlienGoTrackingVectorEnv
 
 RESULTS = Path(__file__).resolve().parent / "results"
 CHECKPOINT = "checkpoint.pkl"
@@ -167,6 +175,49 @@ def make_evaluator(env: tracking_env.AlienGoTrackingBraxEnv, cfg: CaTPPOConfig, 
             "eval_plan_length": jnp.mean(plan_length),
             "eval_fell": jnp.mean(fell),
             "eval_foot_error": jnp.sum(rows["foot_error"]) / jnp.sum(rows["alive"]),
+        }
+
+    return evaluate
+
+
+def make_mujoco_evaluator(cfg: CaTPPOConfig, n_envs: int, seed: int):
+    """``make_evaluator``'s evaluation in MuJoCo (C) instead of MJX: the deterministic policy, one episode on each
+    of ``n_envs`` random plans (the same plans at every call: the vector env is reset with ``seed``), the same
+    metrics."""
+    make_policy = make_policy_fn(cfg)
+    env = AlienGoTrackingVectorEnv(n_envs)
+    steps = plan_steps(env.config)
+    act = jax.jit(
+        lambda normalizer, policy, obs, key: make_policy((normalizer, policy), deterministic=True)(obs, key)[0]
+    )
+
+    def evaluate(normalizer_params, policy_params, key):
+        obs, _ = env.reset(seed=seed)
+        plan_length = np.ceil(np.sum(env.plans.durations, axis=-1) / env.control_dt)
+        alive, fell = np.ones(n_envs, bool), np.zeros(n_envs, bool)
+        length, reward, error_sum = np.zeros(n_envs), np.zeros(n_envs), 0.0
+        for _ in range(steps):
+            action = np.asarray(act(normalizer_params, policy_params, jnp.asarray(obs), key))
+            obs, r, terminated, truncated, info = env.step(action)
+            seen = np.where(info["_final_obs"][:, None], info["final_obs"], obs)  # this episode's observation
+            stance = seen[:, STANCE]
+            errors = np.linalg.norm(seen[:, FOOT_ERRORS].reshape(-1, 4, 2), axis=-1)
+            foot_error = np.sum(errors * stance, axis=-1) / np.maximum(np.sum(stance, axis=-1), 1.0)
+            length += alive
+            reward += r * alive
+            error_sum += float(np.sum(foot_error * alive))
+            done = terminated | truncated
+            hard = info["trunk_or_thigh_contact"] | info["upside_down"] | info["diverged"]
+            fell |= alive & done & hard
+            alive &= ~done
+            if not alive.any():
+                break
+        return {
+            "eval_reward": float(np.mean(reward / length)),
+            "eval_episode_length": float(np.mean(length)),
+            "eval_plan_length": float(np.mean(plan_length)),
+            "eval_fell": float(np.mean(fell)),
+            "eval_foot_error": error_sum / float(np.sum(length)),
         }
 
     return evaluate
@@ -293,6 +344,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--out", required=True, help="run directory (checkpoint.pkl)")
     parser.add_argument("--resume", action="store_true", help="go on from OUT/checkpoint.pkl if it exists")
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument(
+        "--backend",
+        choices=("mjx", "mujoco"),
+        default="mjx",
+        help="mjx: the Brax env in MJX, rollouts inside jit (runs unchanged on GPU); mujoco: the MuJoCo (C) vector "
+        "env, rollouts on the host (faster on a CPU), evaluation in MuJoCo",
+    )
     parser.add_argument("--num-envs", type=int, default=64)
     parser.add_argument("--batch-size", type=int, default=64, help="unrolls per minibatch")
     parser.add_argument("--num-minibatches", type=int, default=4)
@@ -303,8 +361,8 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--epoch-steps", type=int, default=2, help="training steps per epoch (one checkpoint each)")
     parser.add_argument("--eval-every", type=int, default=5, help="epochs between evaluations")
     parser.add_argument("--eval-envs", type=int, default=16)
-    parser.add_argument("--results", default=str(RESULTS / "aliengo_tracking_cpu.json"))
-    parser.add_argument("--plots", default=str(RESULTS / "plots" / "aliengo_tracking"))
+    parser.add_argument("--results", help="default benchmarks/results/aliengo_tracking[_mujoco]_cpu.json")
+    parser.add_argument("--plots", help="default benchmarks/results/plots/aliengo_tracking[_mujoco]/")
     parser.add_argument("--no-progress", action="store_true")
     parser.add_argument(
         "--foot-placement",
@@ -314,10 +372,12 @@ def main(argv: list[str] | None = None) -> int:
         help="no training: evaluate OUT/checkpoint.pkl's policy in MuJoCo on N random plans into --results",
     )
     args = parser.parse_args(argv)
+    suffix = "" if args.backend == "mjx" else f"_{args.backend}"
+    args.results = args.results or str(RESULTS / f"aliengo_tracking{suffix}_cpu.json")
+    args.plots = args.plots or str(RESULTS / "plots" / f"aliengo_tracking{suffix}")
     wall_start = time.perf_counter()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    env = tracking_env.AlienGoTrackingBraxEnv()
     spec, cfg = cat_spec(), ppo_config(args)
     settings = {
         "ppo": dataclasses.asdict(cfg),
@@ -326,6 +386,8 @@ def main(argv: list[str] | None = None) -> int:
         "epoch_steps": args.epoch_steps,
         "eval_every": args.eval_every,
     }
+    if args.backend != "mjx":  # (absent for mjx: the checkpoints written before the option stay resumable)
+        settings["backend"] = args.backend
 
     resume, curve, elapsed_before, epochs_done = None, [], 0.0, 0
     checkpoint = out / CHECKPOINT
@@ -348,8 +410,13 @@ def main(argv: list[str] | None = None) -> int:
         print(json.dumps(rows, indent=1))
         return 0
     budget_s = args.minutes * 60.0
-    evaluate = make_evaluator(env, cfg, args.eval_envs)
     eval_key = jax.random.PRNGKey(10_000 + args.seed)  # the same plans at every evaluation
+    if args.backend == "mjx":
+        env = tracking_env.AlienGoTrackingBraxEnv()
+        evaluate = make_evaluator(env, cfg, args.eval_envs)
+    else:
+        env = AlienGoTrackingVectorEnv(args.num_envs)
+        evaluate = make_mujoco_evaluator(cfg, args.eval_envs, seed=10_000 + args.seed)
     state = {"epochs": epochs_done, "last_metrics": {}}
 
     def elapsed() -> float:
@@ -391,7 +458,7 @@ def main(argv: list[str] | None = None) -> int:
         if state["epochs"] % args.eval_every == 0 or stop or not curve:
             curve.append(evaluate_row(snapshot, metrics))
             report(curve[-1])
-        host = CaTPPOSnapshot(*jax.device_get(tuple(snapshot[:3])), int(snapshot.env_steps))
+        host = type(snapshot)(*jax.device_get(tuple(snapshot[:3])), int(snapshot.env_steps))
         payload = {
             "snapshot": host,
             "curve": curve,
@@ -404,11 +471,16 @@ def main(argv: list[str] | None = None) -> int:
 
     if resume is None:
         print(
-            f"CaT-PPO on AlienGoTrackingBraxEnv: {args.num_envs} envs, {cfg.env_steps_per_training_step} env "
+            f"CaT-PPO on {type(env).__name__}: {args.num_envs} envs, {cfg.env_steps_per_training_step} env "
             f"steps per training step, budget {args.minutes:g} min (first epoch includes the compile)",
             flush=True,
         )
-    result = train(env, spec, cfg, seed=args.seed, resume=resume, snapshot_fn=snapshot_fn)
+    if args.backend == "mjx":
+        result = train(env, spec, cfg, seed=args.seed, resume=resume, snapshot_fn=snapshot_fn)
+    else:
+        result = host_ppo.train(
+            env, spec, cfg, seed=args.seed, resume=resume, snapshot_fn=snapshot_fn, steps_per_epoch=args.epoch_steps
+        )
     wall = elapsed()
     # the untrained policy's row, for the curve's start (the same evaluation on the initial parameters)
     initial = result.initial_params if resume is None else None
@@ -425,7 +497,9 @@ def main(argv: list[str] | None = None) -> int:
     results = Path(args.results)
     previous = json.loads(results.read_text()) if results.exists() else {}
     report_json = {
-        "what": "CaT-PPO (baselines.cat.brax_ppo) on AlienGoTrackingBraxEnv (MJX), random trot plans",
+        "what": "CaT-PPO (baselines.cat.brax_ppo) on AlienGoTrackingBraxEnv (MJX), random trot plans"
+        if args.backend == "mjx"
+        else "CaT-PPO (baselines.cat.host_ppo) on AlienGoTrackingVectorEnv (MuJoCo C), random trot plans",
         "command": " ".join([Path(sys.executable).name, "-m", "benchmarks.aliengo_tracking", *(argv or sys.argv[1:])]),
         "settings": settings,
         "cat_spec": {"names": list(spec.names), "kinds": list(spec.kinds), "max_p": [float(p) for p in spec.max_p]},

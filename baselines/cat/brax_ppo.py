@@ -277,6 +277,96 @@ def make_networks(cfg: CaTPPOConfig, observation_size: int, action_size: int):
     )
 
 
+class Learner:
+    """The PPO learner of CaT-PPO: Brax's PPO networks, Adam, and one training step's learning from collected data.
+
+    Shared by :func:`train` (data from a jitted Brax rollout) and ``baselines.cat.host_ppo`` (data from a host-side
+    vector env): both hand :meth:`learn` a Transition of [unrolls, T, ...] rows, so both learn alike.
+    """
+
+    def __init__(self, cfg: CaTPPOConfig, observation_size: int, action_size: int):
+        self.cfg, self.observation_size = cfg, observation_size
+        self.network = network = make_networks(cfg, observation_size, action_size)
+        self.make_policy = ppo_networks.make_inference_fn(network)
+        optimizer = optax.adam(cfg.learning_rate)
+        if cfg.max_grad_norm is not None:
+            optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optimizer)
+        self.optimizer = optimizer
+        loss_fn = functools.partial(
+            cat_ppo_loss,
+            ppo_network=network,
+            entropy_cost=cfg.entropy_cost,
+            discounting=cfg.discounting,
+            reward_scaling=cfg.reward_scaling,
+            gae_lambda=cfg.gae_lambda,
+            clipping_epsilon=cfg.clipping_epsilon,
+            normalize_advantage=cfg.normalize_advantage,
+            vf_coefficient=cfg.vf_coefficient,
+        )
+        self._gradient_update = gradients.gradient_update_fn(loss_fn, optimizer, pmap_axis_name=None, has_aux=True)
+
+    def init(self, key_policy: jax.Array, key_value: jax.Array) -> TrainingState:
+        """Fresh parameters, optimizer state and observation normalizer."""
+        network = self.network
+        params = ppo_losses.PPONetworkParams(
+            policy=network.policy_network.init(key_policy), value=network.value_network.init(key_value)
+        )
+        obs_spec = specs.Array((self.observation_size,), jnp.dtype("float32"))
+        return TrainingState(
+            params=params,
+            optimizer_state=self.optimizer.init(params),
+            normalizer_params=running_statistics.init_state(obs_spec),
+        )
+
+    def learn(self, training_state: TrainingState, data: brax_types.Transition, key: jax.Array):
+        """Update the normalizer on ``data.observation``, then ``num_updates_per_batch`` passes of
+        ``num_minibatches`` shuffled minibatches, an Adam step on :func:`cat_ppo_loss` each (pure; jit it).
+
+        Args:
+          data: [unrolls, T, ...] rows (one unroll of one env each) with the extras :func:`cat_ppo_loss` reads.
+
+        Returns:
+          (training_state, metrics [num_updates_per_batch, num_minibatches] of the loss terms, plus
+          ``shaped_reward``, the data's mean reward).
+        """
+        cfg = self.cfg
+
+        def minibatch_step(carry, minibatch, normalizer_params):
+            optimizer_state, params, key = carry
+            key, key_loss = jax.random.split(key)
+            (_, metrics), params, optimizer_state = self._gradient_update(
+                params, normalizer_params, minibatch, key_loss, optimizer_state=optimizer_state
+            )
+            return (optimizer_state, params, key), metrics
+
+        def sgd_pass(carry, _, normalizer_params):
+            optimizer_state, params, key = carry
+            key, key_perm, key_grad = jax.random.split(key, 3)
+
+            def to_minibatches(x):
+                x = jax.random.permutation(key_perm, x)
+                return x.reshape((cfg.num_minibatches, -1) + x.shape[1:])
+
+            (optimizer_state, params, _), metrics = jax.lax.scan(
+                functools.partial(minibatch_step, normalizer_params=normalizer_params),
+                (optimizer_state, params, key_grad),
+                jax.tree_util.tree_map(to_minibatches, data),
+            )
+            return (optimizer_state, params, key), metrics
+
+        normalizer_params = running_statistics.update(training_state.normalizer_params, data.observation)
+        (optimizer_state, params, _), metrics = jax.lax.scan(
+            functools.partial(sgd_pass, normalizer_params=normalizer_params),
+            (training_state.optimizer_state, training_state.params, key),
+            (),
+            length=cfg.num_updates_per_batch,
+        )
+        metrics = {**metrics, "shaped_reward": jnp.mean(data.reward)}
+        return TrainingState(
+            params=params, optimizer_state=optimizer_state, normalizer_params=normalizer_params
+        ), metrics
+
+
 def train(
     env: brax_envs.Env,
     spec: core.CaTSpec,
@@ -314,46 +404,8 @@ def train(
     key, key_env, key_policy, key_value = jax.random.split(key, 4)
     env_state = jax.jit(wrapped.reset)(jax.random.split(key_env, cfg.num_envs))
 
-    network = make_networks(cfg, env.observation_size, env.action_size)
-    make_policy = ppo_networks.make_inference_fn(network)
-    optimizer = optax.adam(cfg.learning_rate)
-    if cfg.max_grad_norm is not None:
-        optimizer = optax.chain(optax.clip_by_global_norm(cfg.max_grad_norm), optimizer)
-    loss_fn = functools.partial(
-        cat_ppo_loss,
-        ppo_network=network,
-        entropy_cost=cfg.entropy_cost,
-        discounting=cfg.discounting,
-        reward_scaling=cfg.reward_scaling,
-        gae_lambda=cfg.gae_lambda,
-        clipping_epsilon=cfg.clipping_epsilon,
-        normalize_advantage=cfg.normalize_advantage,
-        vf_coefficient=cfg.vf_coefficient,
-    )
-    gradient_update = gradients.gradient_update_fn(loss_fn, optimizer, pmap_axis_name=None, has_aux=True)
-
-    def minibatch_step(carry, minibatch, normalizer_params):
-        optimizer_state, params, key = carry
-        key, key_loss = jax.random.split(key)
-        (_, metrics), params, optimizer_state = gradient_update(
-            params, normalizer_params, minibatch, key_loss, optimizer_state=optimizer_state
-        )
-        return (optimizer_state, params, key), metrics
-
-    def sgd_pass(carry, _, data, normalizer_params):
-        optimizer_state, params, key = carry
-        key, key_perm, key_grad = jax.random.split(key, 3)
-
-        def to_minibatches(x):
-            x = jax.random.permutation(key_perm, x)
-            return x.reshape((cfg.num_minibatches, -1) + x.shape[1:])
-
-        (optimizer_state, params, _), metrics = jax.lax.scan(
-            functools.partial(minibatch_step, normalizer_params=normalizer_params),
-            (optimizer_state, params, key_grad),
-            jax.tree_util.tree_map(to_minibatches, data),
-        )
-        return (optimizer_state, params, key), metrics
+    learner = Learner(cfg, env.observation_size, env.action_size)
+    make_policy = learner.make_policy
 
     def training_step(carry, _):
         training_state, env_state, key = carry
@@ -374,19 +426,7 @@ def train(
         # [unrolls, T, envs, ...] -> [unrolls * envs, T, ...]: one row per unroll of one env
         data = jax.tree_util.tree_map(lambda x: jnp.swapaxes(x, 1, 2), data)
         data = jax.tree_util.tree_map(lambda x: x.reshape((-1,) + x.shape[2:]), data)
-        normalizer_params = running_statistics.update(training_state.normalizer_params, data.observation)
-        (optimizer_state, params, _), metrics = jax.lax.scan(
-            functools.partial(sgd_pass, data=data, normalizer_params=normalizer_params),
-            (training_state.optimizer_state, training_state.params, key_sgd),
-            (),
-            length=cfg.num_updates_per_batch,
-        )
-        metrics = {**metrics, "shaped_reward": jnp.mean(data.reward)}
-        training_state = TrainingState(
-            params=params,
-            optimizer_state=optimizer_state,
-            normalizer_params=normalizer_params,
-        )
+        training_state, metrics = learner.learn(training_state, data, key_sgd)
         return (training_state, env_state, key_next), metrics
 
     epochs = cfg.num_evals - 1
@@ -399,15 +439,7 @@ def train(
         )
         return training_state, env_state, jax.tree_util.tree_map(jnp.mean, metrics)
 
-    init_params = ppo_losses.PPONetworkParams(
-        policy=network.policy_network.init(key_policy), value=network.value_network.init(key_value)
-    )
-    obs_spec = specs.Array((env.observation_size,), jnp.dtype("float32"))
-    training_state = TrainingState(
-        params=init_params,
-        optimizer_state=optimizer.init(init_params),
-        normalizer_params=running_statistics.init_state(obs_spec),
-    )
+    training_state = learner.init(key_policy, key_value)
     env_steps = 0
     if resume is not None:
         training_state, env_state, key = jax.device_put((resume.training_state, resume.env_state, resume.key))
@@ -438,6 +470,7 @@ __all__ = [
     "CaTPPOConfig",
     "CaTPPOResult",
     "CaTPPOSnapshot",
+    "Learner",
     "TrainingState",
     "cat_ppo_loss",
     "make_networks",

@@ -61,6 +61,14 @@ def _float32(tree):
     return jax.tree.map(lambda a: np.asarray(a, np.float32) if np.asarray(a).dtype.kind == "f" else np.asarray(a), tree)
 
 
+def hold_targets(model: mujoco.MjModel, data: mujoco.MjData, targets: np.ndarray, config: tracking.TrackingConfig):
+    """One control step in MuJoCo: ``config.physics_steps`` physics steps, each with the PD torques toward the
+    joint targets [12] (``robot.pd_torques``, gains ``config.kp``, ``config.kd``)."""
+    for _ in range(config.physics_steps):
+        data.ctrl[:] = robot.pd_torques(model, data.qpos, data.qvel, targets, config.kp, config.kd)
+        mujoco.mj_step(model, data)
+
+
 def _info(evaluation: tracking.Evaluation) -> dict[str, Any]:
     info = {f"reward_{name}": float(value) for name, value in evaluation.terms.items()}
     info.update({name: bool(value) for name, value in evaluation.violations.items()})
@@ -150,11 +158,7 @@ class AlienGoTrackingEnv(gymnasium.Env):
             raise ValueError(f"the action is not finite: {action}")
         action = np.clip(action, -1.0, 1.0)
         targets = np.asarray(_joint_targets(action.astype(np.float32), self.config), np.float64)
-        for _ in range(self.config.physics_steps):
-            self.data.ctrl[:] = robot.pd_torques(
-                self.model, self.data.qpos, self.data.qvel, targets, self.config.kp, self.config.kd
-            )
-            mujoco.mj_step(self.model, self.data)
+        hold_targets(self.model, self.data, targets, self.config)
         self.t += self.control_dt
         evaluation = self._evaluate(action.astype(np.float32))
         obs = np.asarray(evaluation.observation, np.float32)
