@@ -359,11 +359,8 @@ class MjcfRenderer:
         """Stop the worker process."""
         self._scene.close()
 
-    def __enter__(self) -> MjcfRenderer:
-        return self
-
-    def __exit__(self, *exc) -> None:
-        self.close()
+    __enter__ = SceneRenderer.__enter__
+    __exit__ = SceneRenderer.__exit__
 
 
 def render_mjcf(task: Task, params: Params, x, size: tuple[int, int] = (480, 480), trail=None) -> np.ndarray:
