@@ -180,12 +180,12 @@ def make_evaluator(env: tracking_env.AlienGoTrackingBraxEnv, cfg: CaTPPOConfig, 
     return evaluate
 
 
-def make_mujoco_evaluator(cfg: CaTPPOConfig, n_envs: int, seed: int):
+def make_mujoco_evaluator(cfg: CaTPPOConfig, n_envs: int, seed: int, config: tracking.TrackingConfig | None = None):
     """``make_evaluator``'s evaluation in MuJoCo (C) instead of MJX: the deterministic policy, one episode on each
     of ``n_envs`` random plans (the same plans at every call: the vector env is reset with ``seed``), the same
     metrics."""
     make_policy = make_policy_fn(cfg)
-    env = AlienGoTrackingVectorEnv(n_envs)
+    env = AlienGoTrackingVectorEnv(n_envs, config)
     steps = plan_steps(env.config)
     act = jax.jit(
         lambda normalizer, policy, obs, key: make_policy((normalizer, policy), deterministic=True)(obs, key)[0]
@@ -357,6 +357,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--unroll-length", type=int, default=20)
     parser.add_argument("--updates-per-batch", type=int, default=4)
     parser.add_argument("--learning-rate", type=float, default=3e-4)
+    parser.add_argument(
+        "--sigma-feet",
+        type=float,
+        help=f"the feet reward kernel's width (m; default the task's {tracking.RewardConfig().sigma_feet})",
+    )
     parser.add_argument("--entropy-cost", type=float, default=1e-3)
     parser.add_argument("--epoch-steps", type=int, default=2, help="training steps per epoch (one checkpoint each)")
     parser.add_argument("--eval-every", type=int, default=5, help="epochs between evaluations")
@@ -388,6 +393,11 @@ def main(argv: list[str] | None = None) -> int:
     }
     if args.backend != "mjx":  # (absent for mjx: the checkpoints written before the option stay resumable)
         settings["backend"] = args.backend
+    task_config = tracking.TrackingConfig()
+    if args.sigma_feet is not None:  # (absent at the default, likewise)
+        settings["sigma_feet"] = args.sigma_feet
+        reward = dataclasses.replace(task_config.reward, sigma_feet=args.sigma_feet)
+        task_config = dataclasses.replace(task_config, reward=reward)
 
     resume, curve, elapsed_before, epochs_done = None, [], 0.0, 0
     checkpoint = out / CHECKPOINT
@@ -412,11 +422,11 @@ def main(argv: list[str] | None = None) -> int:
     budget_s = args.minutes * 60.0
     eval_key = jax.random.PRNGKey(10_000 + args.seed)  # the same plans at every evaluation
     if args.backend == "mjx":
-        env = tracking_env.AlienGoTrackingBraxEnv()
+        env = tracking_env.AlienGoTrackingBraxEnv(task_config)
         evaluate = make_evaluator(env, cfg, args.eval_envs)
     else:
-        env = AlienGoTrackingVectorEnv(args.num_envs)
-        evaluate = make_mujoco_evaluator(cfg, args.eval_envs, seed=10_000 + args.seed)
+        env = AlienGoTrackingVectorEnv(args.num_envs, task_config)
+        evaluate = make_mujoco_evaluator(cfg, args.eval_envs, seed=10_000 + args.seed, config=task_config)
     state = {"epochs": epochs_done, "last_metrics": {}}
 
     def elapsed() -> float:
