@@ -4,7 +4,8 @@
         benchmarks/results/aliengo_tracking_mujoco_cpu.json --out benchmarks/results/plots/aliengo_tracking_runs.png
 
 Each input is a results JSON of ``benchmarks.aliengo_tracking`` (its ``curve``); the label is the run's backend
-and non-default settings. Also prints, per run, the env steps per second of training and the best evaluation.
+and non-default settings. Also prints, per run, the env steps per second of training and its last evaluation (early rows flatter the foot
+error: the episodes end before the feet move).
 """
 
 from __future__ import annotations
@@ -77,12 +78,12 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"{path} has no learning curve")
     plot(reports, Path(args.out))
     for path, report in zip(args.results, reports):
-        rows = [r for r in report["curve"] if "eval_foot_error" in r]
-        best = min(rows, key=lambda r: r["eval_foot_error"])
+        last = [r for r in report["curve"] if "eval_foot_error" in r][-1]
         print(
             f"{label(report):<28} {rate(report['curve']):7.0f} env steps/s  {report['env_steps']:>10,d} steps in "
-            f"{report['wall_s'] / 60:5.1f} min  best foot error {best['eval_foot_error'] * 100:.1f} cm at "
-            f"{best['env_steps']:,d} steps ({path})"
+            f"{report['wall_s'] / 60:5.1f} min  last eval: foot error {last['eval_foot_error'] * 100:.1f} cm, "
+            f"fell {last['eval_fell']:.2f}, length {last['eval_episode_length']:.0f}/{last['eval_plan_length']:.0f} "
+            f"({path})"
         )
     return 0
 
