@@ -4,8 +4,8 @@
         benchmarks/results/aliengo_tracking_mujoco_cpu.json --out benchmarks/results/plots/aliengo_tracking_runs.png
 
 Each input is a results JSON of ``benchmarks.aliengo_tracking`` (its ``curve``); the label is the run's backend
-and non-default settings. Also prints, per run, the env steps per second of training and its last evaluation (early rows flatter the foot
-error: the episodes end before the feet move).
+and non-default settings. Also prints, per run, the env steps per second of training and its last evaluation
+(early rows flatter the foot error: the episodes end before the feet move).
 """
 
 from __future__ import annotations
