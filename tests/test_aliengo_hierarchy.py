@@ -80,6 +80,7 @@ def test_stance_offsets_invert_the_phase_plans_footholds():
     np.testing.assert_allclose(now, offsets, atol=2e-6)
 
 
+@pytest.mark.slow  # ~4.5 s of compiles; the default run is near its 10-minute budget
 def test_phase_plan_follows_the_planners_lipm_phase():
     feet = jnp.arange(8.0).reshape(4, 2)
 
@@ -101,6 +102,7 @@ def test_phase_plan_follows_the_planners_lipm_phase():
     np.testing.assert_array_equal(plan.lipm_phase[:, 0], 1.0)
 
 
+@pytest.mark.slow  # ~3.5 s: the env's compiles; the default run is near its 10-minute budget
 def test_reset_measures_the_standing_robot_as_the_planner_state():
     env = hierarchy.AlienGoHierarchyEnv()
     x0 = np.asarray(_states(1, seed=7)[0])
@@ -117,6 +119,7 @@ def test_reset_measures_the_standing_robot_as_the_planner_state():
     assert info["phase"] == 0 and not info["success"]
 
 
+@pytest.mark.slow  # ~3 s of MuJoCo phases; the default run is near its 10-minute budget
 def test_standing_still_moves_the_target_and_obstacle_and_truncates():
     env = hierarchy.AlienGoHierarchyEnv(config=hierarchy.HierarchyConfig(max_phases=2))
     x0 = _quiet_room(obstacle_velocity=(0.2, -0.1))
@@ -198,6 +201,7 @@ def gl():
         pytest.skip(f"no headless OpenGL backend here: {err}")
 
 
+@pytest.mark.slow  # ~4 s: a render worker and its pictures; the default run is near its 10-minute budget
 def test_pictures_and_video(gl, tmp_path):
     config = hierarchy.HierarchyConfig(size=(64, 48), render_every=5)
     env = hierarchy.AlienGoHierarchyEnv(config=config, render_mode="rgb_array_list")

@@ -65,6 +65,7 @@ def test_registered_as_a_gymnasium_id_outside_the_task_table():
     env.close()
 
 
+@pytest.mark.slow  # ~2 s: a render worker; the default run is near its 10-minute budget
 def test_rgb_array_pictures_follow_the_robot():
     from cacto_envs import mujoco_render
 

@@ -20,6 +20,7 @@ def _row(batch, i):
     return jax.tree.map(lambda x: np.asarray(x[i]), batch)
 
 
+@pytest.mark.slow  # ~3 s of MuJoCo stepping and two evaluate compiles; the default run is near its 10-minute budget
 def test_each_env_is_the_gymnasium_env_on_its_plan():
     vec = AlienGoTrackingVectorEnv(3)
     obs, info = vec.reset(seed=0)
@@ -124,6 +125,7 @@ def _tiny_config(num_envs, **kw):
     )
 
 
+@pytest.mark.slow  # ~2.5 s: the learner's compile; the default run is near its 10-minute budget
 def test_host_transitions_follow_brax_auto_reset_semantics(monkeypatch):
     seen = []
 
@@ -151,6 +153,7 @@ def test_host_transitions_follow_brax_auto_reset_semantics(monkeypatch):
     assert set(data.extras["policy_extras"]) >= {"log_prob", "raw_action"}
 
 
+@pytest.mark.slow  # ~8 s: two tiny CaT-PPO trainings (their compiles); the default run is near its 10-minute budget
 def test_host_ppo_trains_and_resumes_on_the_vector_env():
     from benchmarks.aliengo_tracking import cat_spec
 
