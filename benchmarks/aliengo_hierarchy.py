@@ -201,7 +201,7 @@ def main(argv: list[str] | None = None) -> int:
     replay = run_episode(video_env, controllers[best], rooms[chosen], record=True)
     video_env.close()
     video = hierarchy.write_video(
-        plots / "episode.gif", replay["_frames"][::2], fps=video_env.metadata["render_fps"] // 2
+        plots / "episode.gif", replay["_frames"][::4], fps=video_env.metadata["render_fps"] // 4
     )
 
     report = {

@@ -323,7 +323,7 @@ class AlienGoHierarchyEnv(gymnasium.Env):
         scene = self.scene
         collided = fell = False
         touchdown_errors = []
-        contact = np.asarray(tracking.readings_from_mujoco(self.tracker.ids, self.tracker.data).foot_contact, bool)
+        contact = np.asarray(self.tracker.memory.foot_contact, bool)
         tracking_rewards = []
         for i in range(steps):
             tracking_action = (
@@ -335,7 +335,7 @@ class AlienGoHierarchyEnv(gymnasium.Env):
                 obstacle=scene.obstacle + dt * scene.obstacle_velocity, target=scene.target + dt * scene.target_velocity
             )
             base = self.tracker.data.qpos[0:2].copy()
-            now = np.asarray(tracking.readings_from_mujoco(self.tracker.ids, self.tracker.data).foot_contact, bool)
+            now = np.asarray(self.tracker.memory.foot_contact, bool)  # (the step's own readings)
             landed = now & ~contact
             if landed.any():
                 touchdown_errors.extend(np.linalg.norm(self.footholds - self._feet_xy(), axis=-1)[landed].tolist())
