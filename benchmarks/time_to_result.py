@@ -1,4 +1,4 @@
-"""Time to result: best-basin rate R, gap closed G and mean TO cost against wall time, for cacto and cacto-sl.
+"""Time to result: best-basin rate R, gap closed G and mean TO cost against wall time, for the CACTO family.
 
     python -m benchmarks.time_to_result [--tasks CactoPointMass-v0 CactoSingleIntegrator-v0] \
         [--algos cacto-sl cacto cacto-sl-relu cacto-siren] [--seeds 3] [--minutes 8] [--cached-only]
@@ -38,6 +38,8 @@ TARGET_R, TARGET_G = 0.95, 0.99
 ABLATIONS = {
     "cacto-sl-relu": ("cacto-sl", {"network": {"critic_activation": "relu"}}),  # Sobolev loss, ReLU critic
     "cacto-siren": ("cacto", {"network": {"critic_activation": "siren"}}),  # value loss, SIREN critic
+    # the authors' TD(50) targets through the target critic, where the point mass's default is Monte-Carlo
+    "cacto-bic-td50": ("cacto-bic", {"td_n": 50}),
 }
 
 

@@ -46,7 +46,18 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
     # solves hit the cap and were dropped (measured: TO success 0.30, 0.00, 0.17, 0.01 in iterations 2-5 of an
     # 8-minute run, whose learning then stalled at R 0.23 / G 0.66); the p99 budget (61) keeps them.
     "CactoSingleIntegrator-v0": TaskDefaults(200, 25_000, 25, 2048, 2**16, to_budget="naive"),
-    "CactoPointMass-v0": TaskDefaults(300, 30_000, 50, 2048, 2**17),
+    # td_n 200 (= T; the authors' code: 50): Monte-Carlo targets, each state's own cost-to-go along its TO solution,
+    # no bootstrap. With TD(50) the bootstrap reads the target critic, which at rate 0.001 trails the critic by
+    # ~1000 updates and starts near 0: in a 5-minute run (~10k updates) the values stay biased toward 0 (V -55..-65
+    # at Hard Region points whose best cost is -80..-106) and the first iteration's policy is no better than the
+    # naive warm start (R 0.11 after 1000 updates, against 0.71 / 0.64 for seeds 0 / 1 with td_n 200).
+    # Leaderboard suite pointmass-paper, 3 seeds, 5 min on 1 core, medians, TD(50) (the rows at commit 056ffca)
+    # -> td_n 200: time to brax-ppo's final R 0.46: cacto-bic 184 s -> 53 s, cacto-sl 149 s -> 44 s, cacto 123 s
+    # -> 40 s, cacto-bic-torchrl 77 s -> 67 s; final R / G: cacto-bic 0.81 / 0.95 -> 0.80 / 0.96, cacto-sl
+    # 0.78 / 0.95 -> 0.84 / 0.97, cacto-bic-torchrl 0.79 / 0.94 -> 0.79 / 0.94, but cacto (ReLU critic, value
+    # loss) 0.76 / 0.92 -> 0.63 / 0.83. The paper's targets: `--td-n 50`, or the ablation "cacto-bic-td50" of
+    # benchmarks/time_to_result.py.
+    "CactoPointMass-v0": TaskDefaults(300, 30_000, 200, 2048, 2**17),
     "CactoDubinsCar-v0": TaskDefaults(500, 200_000, 50, 2048, 2**16, actor_weight_decay=1e-2),
     "CactoManipulator-v0": TaskDefaults(550, 330_000, 50, 1024, 2**17),
     "CactoReacher-v0": TaskDefaults(250, 150_000, 62, 2048, 2**17),

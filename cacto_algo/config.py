@@ -211,7 +211,8 @@ class CactoConfig:
         error, Gaussian NLL mean[s + e^2 exp(-s)]) after the actor-critic updates of each iteration, as many
         steps on fresh batches.
       std_critic_lr, std_critic_weight_decay: its AdamW settings.
-      td_n: n of the TD(n) targets.
+      td_n: n of the TD(n) targets; n >= T (the horizon) gives Monte-Carlo targets, each state's whole cost-to-go
+        along its TO solution, with no bootstrap through the target critic (the point mass's default).
       batch_size: samples per gradient step.
       buffer_size: replay-buffer capacity in samples (a ring; each TO solution gives T + 1 samples).
       actor_lr, critic_lr: AdamW learning rates.

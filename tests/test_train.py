@@ -245,11 +245,11 @@ def test_presets_and_per_task_table():
     plain = CactoConfig.for_task(TASK_ID, "cacto")
     assert (sl.algo, sl.network.critic_activation, sl.critic_loss) == ("cacto-sl", "siren", "sobolev")
     assert (plain.algo, plain.network.critic_activation, plain.critic_loss) == ("cacto", "relu", "value")
-    for cfg in (sl, plain):  # the point-mass row of the authors' code
+    for cfg in (sl, plain):  # the point-mass row of the authors' code, but Monte-Carlo targets (td_n = T = 200)
         assert (cfg.to_problems, cfg.total_updates, cfg.td_n, cfg.batch_size, cfg.buffer_size) == (
             300,
             30_000,
-            50,
+            200,
             2048,
             2**17,
         )
