@@ -199,7 +199,8 @@ class CactoConfig:
       oversampling: candidates per kept start state of the biased sampling (CACTO-BIC: 10).
       start_source: where the candidate start states of the iterations after the first come from:
         "distribution" (``task.sample_initial_state``, the papers' loop) or "actor" (the states the actor's
-        closed-loop rollouts from such start states visit, restarted at time 0; ``sampling.actor_visited_states``).
+        closed-loop rollouts from such start states visit, restarted at time 0 by ``task.restart_state``;
+        ``sampling.actor_visited_states``).
         ``start_sampling`` then picks among them as it would among drawn ones. "actor" puts TO, and so the
         critic's targets, where the actor goes: the critic learns the cost-to-go of the states its actor's
         mistakes lead to, which TO from the start distribution never visits. Not in the papers; on for the

@@ -12,7 +12,8 @@ exp(s) is the same ranking. If fewer than ``n`` candidates are feasible, more ro
 
 Candidates from the actor (``CactoConfig.start_source == "actor"``): ``actor_visited_states`` draws start
 states from the distribution, rolls the actor out from them in closed loop over the horizon, and offers every
-state the rollouts visit, its time component reset to 0 (a fresh TO problem from there), in a random order. A
+state the rollouts visit as a fresh TO problem from there at time 0 (``task.restart_state``: by default its time
+component reset to 0; the AlienGO planner mirrors an odd phase's state to keep its stance pair), in a random order. A
 visited state is a candidate only if it is finite, feasible and inside ``start_box`` (twice the start
 distribution's range per coordinate): a rollout that falls or leaves the region of the task offers its states
 up to there. Each rollout's own start state is always a candidate, so a round offers at least 1 in T + 1.
@@ -97,7 +98,8 @@ def start_box(task: Task, params: Params, n_samples: int = 4096, seed: int = 0) 
 @functools.partial(jax.jit, static_argnames=("task",))
 def _visited(task: Task, params: Params, x0s: jax.Array, us: jax.Array, key: jax.Array):
     xs = jax.vmap(lambda x0, u: functional.rollout(task, params, x0, u))(x0s, us.astype(x0s.dtype))
-    xs = xs.reshape(-1, xs.shape[-1]).at[:, -1].set(0.0)  # every visited state, restarted at time 0
+    xs = xs.reshape(-1, xs.shape[-1])
+    xs = jax.vmap(lambda x: task.restart_state(x, params))(xs)  # every visited state, restarted at time 0
     xs = jax.random.permutation(key, xs, axis=0)
     finite = jnp.all(jnp.isfinite(xs), axis=-1)
     feasible = jax.vmap(lambda x: task.is_feasible(x, params))(jnp.where(finite[:, None], xs, 0.0))

@@ -90,6 +90,14 @@ class Task(abc.ABC):
         del params
         return jnp.zeros((self.horizon, self.control_dim), jnp.result_type(x0, float))
 
+    def restart_state(self, x: jax.Array, params: Params) -> jax.Array:
+        """A state x met along a trajectory, as the equivalent start state at time 0 (CACTO's start states from the
+        actor's visited states, ``CactoConfig.start_source == "actor"``). Default: x with its time set to 0. A task
+        whose dynamics or cost read the time's value overrides it with a state at time 0 that is the same problem
+        (the AlienGO planner: the stance pair's parity, by mirroring the room)."""
+        del params
+        return x.at[-1].set(0.0)
+
     def observation(self, x: jax.Array, params: Params) -> jax.Array:
         """What a policy sees of x. Default: x itself."""
         del params

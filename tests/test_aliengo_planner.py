@@ -207,6 +207,50 @@ def test_v1_moves_target_and_obstacle_by_velocity_times_duration(x64):
     np.testing.assert_allclose(task.terminal_cost(at_target, params), -50.0 * math.log1p(math.e) / 5.0, rtol=1e-9)
 
 
+@pytest.mark.parametrize("task_id", [V0, V1])
+def test_restart_state_keeps_the_stance_pair_by_mirroring(x64, task_id):
+    """An odd phase's state restarted at k = 0 is its mirror image about y = c*_y: under the mirrored controls its
+    rollout is the mirror of the original's, with the same stance feet (mirrored), costs and feasibility; an even
+    phase's state only gets k = 0."""
+    import dataclasses
+
+    task = cacto_envs.make_task(task_id)
+    params = dataclasses.replace(task.default_params(), target=jnp.asarray([0.3, 0.2]))
+    line = 0.2
+    keys = jax.random.split(jax.random.PRNGKey(3), 6)
+    x0s = jax.vmap(lambda k: task.sample_initial_state(k, params))(keys)
+    low, high = task.control_bounds(params)
+    us = jax.random.uniform(jax.random.PRNGKey(4), (6, 4, task.control_dim), minval=low, maxval=high)
+    flip_u = jnp.asarray([1.0, -1.0, 1.0, -1.0, 1.0, 1.0])
+    for x0, u in zip(x0s, us):
+        x1 = task.dynamics(x0, u[0], params)  # k = 1: FR + RL stand
+        r = task.restart_state(x1, params)
+        assert float(r[-1]) == 0.0 and float(lipm.pair_sign(r[-1])) == 1.0
+        assert bool(task.is_feasible(r, params)) == bool(task.is_feasible(x1, params))
+        xs = functional.rollout(task, params, x1, u[1:])
+        rs = functional.rollout(task, params, r, u[1:] * flip_u)
+        for j in range(3):
+            a, b = task.split(xs[j], params), task.split(rs[j], params)
+            assert float(a.k) == j + 1 and float(b.k) == j
+            np.testing.assert_allclose(b.com, [a.com[0], 2 * line - a.com[1]], rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(b.com_velocity, a.com_velocity * np.array([1, -1]), rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(b.obstacle, [a.obstacle[0], 2 * line - a.obstacle[1]], atol=1e-12)
+            np.testing.assert_allclose(b.target, [a.target[0], 2 * line - a.target[1]], atol=1e-12)
+            np.testing.assert_allclose(b.walls, [a.walls[0], 2 * line - a.walls[3], a.walls[2], 2 * line - a.walls[1]])
+            feet_a = lipm.stance_feet(a.com, a.front_offset, a.rear_offset, a.k)
+            feet_b = lipm.stance_feet(b.com, b.front_offset, b.rear_offset, b.k)
+            for fa, fb in zip(feet_a, feet_b):
+                np.testing.assert_allclose(fb, [fa[0], 2 * line - fa[1]], rtol=1e-12, atol=1e-12)
+            np.testing.assert_allclose(
+                task.running_cost(rs[j], u[1 + j] * flip_u, params),
+                task.running_cost(xs[j], u[1 + j], params),
+                rtol=1e-9,
+            )
+        np.testing.assert_allclose(task.terminal_cost(rs[-1], params), task.terminal_cost(xs[-1], params), rtol=1e-9)
+        x2 = task.dynamics(x1, u[1], params)  # k = 2: the even pair again, nothing to mirror
+        np.testing.assert_array_equal(task.restart_state(x2, params), x2.at[-1].set(0.0))
+
+
 @pytest.mark.slow  # 28 s (v0) and 54 s (v1), mostly compiling; tests/test_ilqr.py solves v0 in the default run
 @pytest.mark.parametrize("task_id", [V0, V1])
 def test_ilqr_and_ipopt_reach_the_same_plans(x64, task_id):

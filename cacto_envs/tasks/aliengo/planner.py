@@ -206,6 +206,36 @@ class AlienGoPlanner(Task):
     def control_bounds(self, params):
         return -params.u_max, params.u_max
 
+    def restart_state(self, x, params):
+        """x as a start state (k = 0) of the same problem: a state of an odd phase (FR + RL stand) is mirrored in y
+        about the target's line y = c*_y (params.target), which swaps left and right and so makes its stance pair
+        FL + RR, the even phases' pair. Every y coordinate is mirrored (CoM, obstacle, v1's target), every y
+        velocity and y offset negated, and the walls y+ and y- swap; the rollout of the mirrored state under the
+        mirrored controls (u1, u3 negated) is the mirror image of x's, with the same costs. An even phase's state
+        only gets k = 0."""
+        s = self.split(x, params)
+        line = params.target[1].astype(x.dtype)
+        flip = jnp.asarray([1.0, -1.0], x.dtype)
+
+        def mirror(point):
+            return point.at[1].set(2.0 * line - point[1])
+
+        y_plus, y_minus = s.walls[1], s.walls[3]
+        mirrored = s._replace(
+            front_offset=s.front_offset * flip,
+            rear_offset=s.rear_offset * flip,
+            com=mirror(s.com),
+            com_velocity=s.com_velocity * flip,
+            obstacle=mirror(s.obstacle),
+            walls=s.walls.at[1].set(2.0 * line - y_minus).at[3].set(2.0 * line - y_plus),
+            target=mirror(s.target),
+            target_velocity=s.target_velocity * flip,
+            obstacle_velocity=s.obstacle_velocity * flip,
+        )
+        odd = lipm.pair_sign(s.k) < 0.0
+        restarted = jnp.where(odd, self.join(mirrored), self.join(s))
+        return restarted.at[-1].set(0.0)
+
     def observation(self, x, params):
         """The state and the stance pair's sign cos(pi k) (+1: FL + RR stand, -1: FR + RL), appended last."""
         del params
