@@ -213,6 +213,7 @@ def test_batched_equals_one_at_a_time(point_mass64):
     _assert_same_solutions(looped, sol)
 
 
+@pytest.mark.slow  # 20 s of compiles (each batch size and the sparse path); speed knobs: the default run keeps its time
 def test_compaction_and_sparsity_change_speed_not_results(point_mass64):
     task, x0s, sol = point_mass64
     with jax.enable_x64(True):

@@ -74,6 +74,7 @@ def test_box_ilqr_respects_the_bounds_and_uses_them(pair, task):
         assert np.any((us > high) | (us < low))  # the soft wall alone lets the controls pass the bounds
 
 
+@pytest.mark.slow  # 14 s; test_box_ilqr_respects_the_bounds_and_uses_them checks the box in the default run
 def test_box_ilqr_never_leaves_the_box_float32(task):
     """Random starts, float32, every iterate clipped: the returned controls are inside the box, exactly."""
     params = task.default_params()
