@@ -191,6 +191,17 @@ class CactoConfig:
         On for unstable systems, whose early actors' rollouts diverge: on the AlienGO planner's LIPM without it,
         measured, 6% of the solves of the second TO phase and 0% of the next six succeeded, and one kept
         solution of cost 1.6e10 wrecked the critic.
+      to_explore: exploratory warm starts per start state in the TO phases (``cacto_algo.multistart``): each
+        start state is also solved from ``to_explore`` random-prefix warm starts (a random control of the box held
+        for a random first 1..T/2 steps, then the phase's warm start), with the naive iLQR budget, and the
+        lowest-cost successful solution is kept. 0 (the papers' loop) solves the phase's warm start alone. The
+        metrics row logs the share of start states an exploration improved; the TO-problem counts include the
+        exploratory solves.
+        Measured on the point mass (5-minute CACTO-BIC runs, seeds 0 and 1, one core): exploration improved the
+        kept solution of 48-69% of the start states, yet the final best-basin rates were 0.82 / 0.85 (4
+        explorations, later phases only) and 0.81 / 0.82 (2, every phase), against the leaderboard's 0.80 [0.80,
+        0.83] without: the TO time it costs (+20 s a phase) is not won back within 5 minutes. Off by default.
+      to_explore_first: explore in the first (naive) TO phase too, not only in the actor-warm-started ones.
       reduced_fraction: N' = max(1, round(reduced_fraction * N)), the TO problems of every iteration after the
         first (CACTO-BIC: 0.25; 1.0 keeps N throughout).
       start_sampling: how the start states of the iterations after the first are drawn: "uniform" (from
@@ -218,6 +229,13 @@ class CactoConfig:
       buffer_size: replay-buffer capacity in samples (a ring; each TO solution gives T + 1 samples).
       actor_lr, critic_lr: AdamW learning rates.
       actor_weight_decay, critic_weight_decay: AdamW (decoupled) weight decays.
+      actor_saturation_weight: w of the actor's saturation penalty, w mean sum_i max(|z_i| - 2, 0)^2 on the
+        pre-tanh outputs z (``losses.actor_loss``); 0 (the papers' loss) leaves it out. Without it, measured on the
+        point mass after 5 minutes, 87% of the action components of start-distribution states had |z| > 3 (|z|
+        up to 60, tanh' ~ 0): the actor was frozen at the bounds where the critic's gradient had changed sign.
+        With w = 1 that share fell to 2-6%, but the final best-basin rates of seeds 0 / 1 were 0.77 / 0.75 (0.79 /
+        0.70 with 2 explorations): the bang-bang warm starts of the saturated actor serve TO well there.
+        Logged as ``actor_saturated`` (the share with |z| > 2) either way.
       target_rate: tau of the soft target-critic update, target <- target + tau (critic - target).
       chunk: gradient steps per compiled ``lax.scan`` call; the Python loop between two calls only updates
         the progress bar and checks the time budget, so K need not be a multiple of it (speed-neutral).
@@ -238,6 +256,8 @@ class CactoConfig:
     to_budget: str = "calibrated"
     to_compaction: bool = False
     to_warm_start_fallback: bool = False
+    to_explore: int = 0
+    to_explore_first: bool = True
     reduced_fraction: float = 0.25
     start_sampling: str = "biased"
     oversampling: int = 10
@@ -251,6 +271,7 @@ class CactoConfig:
     actor_lr: float = 1e-3
     critic_lr: float = 5e-4
     actor_weight_decay: float = 1e-3
+    actor_saturation_weight: float = 0.0
     critic_weight_decay: float = 1e-1
     target_rate: float = 1e-3
     chunk: int = 500
@@ -286,6 +307,8 @@ class CactoConfig:
             value = getattr(self, name)
             if not isinstance(value, int) or isinstance(value, bool) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
+        if not isinstance(self.to_explore, int) or isinstance(self.to_explore, bool) or self.to_explore < 0:
+            raise ValueError(f"to_explore must be a non-negative int, got {self.to_explore!r}")
         schedule = tuple(int(k) for k in self.updates_schedule)
         if not schedule or min(schedule) < 1:
             raise ValueError(f"updates_schedule must be a non-empty tuple of positive ints, got {schedule}")
@@ -293,12 +316,18 @@ class CactoConfig:
         for name in ("actor_lr", "critic_lr", "std_critic_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
-        for name in ("actor_weight_decay", "critic_weight_decay", "std_critic_weight_decay", "gradient_weight"):
+        for name in (
+            "actor_weight_decay",
+            "critic_weight_decay",
+            "std_critic_weight_decay",
+            "gradient_weight",
+            "actor_saturation_weight",
+        ):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.target_rate <= 1:
             raise ValueError(f"target_rate must be in (0, 1], got {self.target_rate}")
-        for name in ("to_compaction", "to_warm_start_fallback", "std_critic"):
+        for name in ("to_compaction", "to_warm_start_fallback", "to_explore_first", "std_critic"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
         if self.max_minutes is not None and not self.max_minutes > 0:

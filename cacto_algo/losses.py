@@ -78,26 +78,63 @@ def critic_loss(
     return loss, {"critic_loss": loss, "value_error": value_error, "gradient_error": gradient_error}
 
 
-def q_value(
-    actor_layers, critic_layers, normalizer, x: jax.Array, *, net: NetworkConfig, task: Task, params: Params
-) -> jax.Array:
-    """Q(x, mu(x)) = l(x, u) + V(f(x, u)) for one state, u the actor's physical control."""
-    action = networks.actor_apply(net, actor_layers, normalizer, task.observation(x, params))
+#: |z| beyond which the actor's pre-activation z (mu = tanh z) counts as saturated: tanh(2) = 0.964, tanh'(2) = 0.07.
+SATURATION_Z = 2.0
+
+
+def _q_of_action(critic_layers, normalizer, x, action, *, net: NetworkConfig, task: Task, params: Params):
     u = functional.action_to_control(task, params, action)
     x_next = task.dynamics(x, u, params)
     return task.running_cost(x, u, params) + networks.state_value(net, critic_layers, normalizer, task, params, x_next)
 
 
+def q_value(
+    actor_layers, critic_layers, normalizer, x: jax.Array, *, net: NetworkConfig, task: Task, params: Params
+) -> jax.Array:
+    """Q(x, mu(x)) = l(x, u) + V(f(x, u)) for one state, u the actor's physical control."""
+    action = networks.actor_apply(net, actor_layers, normalizer, task.observation(x, params))
+    return _q_of_action(critic_layers, normalizer, x, action, net=net, task=task, params=params)
+
+
+def saturation_penalty(z: jax.Array) -> jax.Array:
+    """sum_i max(|z_i| - SATURATION_Z, 0)^2 over the last axis: zero while tanh(z) still responds."""
+    return jnp.sum(jnp.maximum(jnp.abs(z) - SATURATION_Z, 0.0) ** 2, axis=-1)
+
+
 def actor_loss(
-    actor_layers, critic_layers, normalizer, batch: Batch, *, net: NetworkConfig, task: Task, params: Params
+    actor_layers,
+    critic_layers,
+    normalizer,
+    batch: Batch,
+    *,
+    net: NetworkConfig,
+    task: Task,
+    params: Params,
+    saturation_weight: float = 0.0,
 ):
-    """mean Q(x, mu(x)) over the non-terminal samples of the batch, and its metrics."""
-    q = jax.vmap(lambda x: q_value(actor_layers, critic_layers, normalizer, x, net=net, task=task, params=params))(
+    """The actor loss over the non-terminal samples of the batch, and its metrics.
+
+    loss = mean Q(x, mu(x)) + saturation_weight * mean saturation_penalty(z(x)), mu = tanh(z). The penalty keeps
+    the pre-activations where tanh has a gradient: a saturated actor (|z| >> 1) gets no gradient from Q through
+    tanh' ~ 0 and keeps its action whatever the critic learns later.
+
+    Returns:
+      (loss, {"actor_loss": mean Q, "actor_saturated": the share of action components with |z| > SATURATION_Z}).
+    """
+    z = jax.vmap(lambda x: networks.actor_preactivation(net, actor_layers, normalizer, task.observation(x, params)))(
         batch.x
     )
+    q = jax.vmap(lambda x, a: _q_of_action(critic_layers, normalizer, x, a, net=net, task=task, params=params))(
+        batch.x, jnp.tanh(z)
+    )
     weight = (~batch.terminal).astype(q.dtype)
-    loss = jnp.sum(weight * q) / jnp.maximum(jnp.sum(weight), 1.0)
-    return loss, {"actor_loss": loss}
+    total = jnp.maximum(jnp.sum(weight), 1.0)
+    q_mean = jnp.sum(weight * q) / total
+    loss = q_mean
+    if saturation_weight:
+        loss = loss + saturation_weight * jnp.sum(weight * saturation_penalty(z)) / total
+    saturated = jnp.sum(weight[:, None] * (jnp.abs(z) > SATURATION_Z)) / (total * z.shape[-1])
+    return loss, {"actor_loss": q_mean, "actor_saturated": saturated}
 
 
 def gaussian_nll(log_variance: jax.Array, error: jax.Array) -> jax.Array:
@@ -133,4 +170,14 @@ def std_critic_loss(
     return loss, {"std_loss": loss, "std_log_variance": jnp.mean(s), "td_error_sq": jnp.mean(error**2)}
 
 
-__all__ = ["logsym", "td_target", "critic_loss", "q_value", "actor_loss", "gaussian_nll", "std_critic_loss"]
+__all__ = [
+    "SATURATION_Z",
+    "logsym",
+    "td_target",
+    "critic_loss",
+    "q_value",
+    "saturation_penalty",
+    "actor_loss",
+    "gaussian_nll",
+    "std_critic_loss",
+]

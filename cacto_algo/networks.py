@@ -188,12 +188,19 @@ def actor_init(key: jax.Array, config: NetworkConfig, obs_dim: int, control_dim:
     return hidden + out
 
 
-def actor_apply(config: NetworkConfig, layers: Layers, normalizer: InputNormalizer, obs: jax.Array) -> jax.Array:
-    """mu(obs): the action in [-1, 1]^m (the Gymnasium action space) for one observation [obs_dim]."""
+def actor_preactivation(
+    config: NetworkConfig, layers: Layers, normalizer: InputNormalizer, obs: jax.Array
+) -> jax.Array:
+    """z(obs) [m], the actor's output before the tanh: mu = tanh(z)."""
     h = normalizer(obs)
     for layer in layers[:-1]:
         h = jax.nn.leaky_relu(h @ layer["w"] + layer["b"], negative_slope=config.actor_leaky_slope)
-    return jnp.tanh(h @ layers[-1]["w"] + layers[-1]["b"])
+    return h @ layers[-1]["w"] + layers[-1]["b"]
+
+
+def actor_apply(config: NetworkConfig, layers: Layers, normalizer: InputNormalizer, obs: jax.Array) -> jax.Array:
+    """mu(obs): the action in [-1, 1]^m (the Gymnasium action space) for one observation [obs_dim]."""
+    return jnp.tanh(actor_preactivation(config, layers, normalizer, obs))
 
 
 def actor_policy(config: NetworkConfig, layers: Layers, normalizer: InputNormalizer, obs: jax.Array) -> jax.Array:
@@ -226,6 +233,7 @@ __all__ = [
     "state_value",
     "actor_init",
     "actor_apply",
+    "actor_preactivation",
     "actor_policy",
     "make_policy",
 ]

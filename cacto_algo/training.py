@@ -39,9 +39,8 @@ import jax.numpy as jnp
 import numpy as np
 
 from cacto_algo import buffer as replay
-from cacto_algo import checkpoint, evaluate, networks, sampling, update
+from cacto_algo import checkpoint, evaluate, multistart, networks, sampling, update
 from cacto_algo.config import CactoConfig, ILQRConfig
-from cacto_algo.trajopt import solve_batch
 from cacto_envs import functional
 from cacto_envs.task import Params, Task
 
@@ -166,8 +165,30 @@ def _to_phase(task, params, config, state: TrainState, iteration: int):
         warm = "actor"
         us_init, kept = phase_warm_starts(task, params, config, x0s, rollout(x0s))
     ilqr = phase_ilqr_config(task, config, warm)
-    sol = solve_batch(task, x0s, us_init, params=params, config=ilqr)
-    return sol, np.asarray(sol.success), key, warm, ilqr, pick, kept
+    sol, explore = phase_solve(task, params, config, iteration, x0s, us_init, ilqr, k_starts)
+    return sol, np.asarray(sol.success), key, warm, ilqr, pick, kept, explore
+
+
+def phase_solve(task: Task, params: Params, config: CactoConfig, iteration: int, x0s, us_init, ilqr, key):
+    """The batched solve of TO phase ``iteration``: (solutions [N_i], exploration stats).
+
+    From the phase's warm starts ``us_init`` (None: naive) with ``ilqr``; with ``config.to_explore`` > 0 (in the
+    first phase only if ``config.to_explore_first``), also from that many random-prefix warm starts per start
+    state with the naive budget, keeping the best (``multistart.solve_explored``; its key is derived from the
+    phase's start-state key ``key``, so the start states do not depend on ``to_explore``).
+    """
+
+    count = config.to_explore if iteration > 0 or config.to_explore_first else 0
+    return multistart.solve_explored(
+        task,
+        params,
+        x0s,
+        us_init,
+        ilqr,
+        count=count,
+        key=jax.random.fold_in(key, 1),
+        explore_config=phase_ilqr_config(task, config, "naive"),
+    )
 
 
 def phase_warm_starts(task: Task, params: Params, config: CactoConfig, x0s, actor_us) -> tuple[jax.Array, float]:
@@ -358,7 +379,7 @@ def train(
         while prog.updates < config.total_updates:
             i = prog.iteration
             t_iter = time.perf_counter()
-            sol, keep, key, warm, ilqr, pick, actor_kept = _to_phase(task, params, config, state, i)
+            sol, keep, key, warm, ilqr, pick, actor_kept, explore = _to_phase(task, params, config, state, i)
             t_to = time.perf_counter() - t_iter
             if pick is not None and run_dir is not None:
                 _plot_selection(task, params, config, state.nets, pick, i, run_dir)
@@ -409,7 +430,7 @@ def train(
             prog = checkpoint.Progress(
                 iteration=i + 1,
                 updates=prog.updates + done_steps,
-                to_problems=prog.to_problems + int(keep.size),
+                to_problems=prog.to_problems + int(keep.size) + explore.get("to_explored", 0),
                 to_failed=prog.to_failed + int((~keep).sum()),
                 wall_seconds=time.perf_counter() - t_start,
             )
@@ -433,6 +454,7 @@ def train(
                 "update_seconds": t_upd,
                 "std_seconds": t_std,
                 "buffer_size": int(state.buffer.size),
+                **explore,
                 **{k: v / max(done_steps, 1) for k, v in sums.items()},
             }
             if pick is not None:
@@ -488,7 +510,8 @@ RESUMABLE_CHANGES = ("total_updates", "max_minutes")
 def _check_resumable(saved: dict, task_id: str, seed: int, config: CactoConfig) -> None:
     if saved["task"] != task_id or saved["seed"] != seed:
         raise ValueError(f"the run was {saved['task']} seed {saved['seed']}, not {task_id} seed {seed}")
-    old = {k: v for k, v in saved["config"].items() if k not in RESUMABLE_CHANGES}
+    saved_config = _json_safe(CactoConfig.from_dict(saved["config"]).to_dict())  # fields added since: defaults
+    old = {k: v for k, v in saved_config.items() if k not in RESUMABLE_CHANGES}
     new = {k: v for k, v in _json_safe(config.to_dict()).items() if k not in RESUMABLE_CHANGES}
     if old != new:
         diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))

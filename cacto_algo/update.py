@@ -96,7 +96,9 @@ def gradient_step(
     c_updates, critic_opt = tx_critic.update(c_grads, nets.critic_opt, nets.critic)
     critic = optax.apply_updates(nets.critic, c_updates)
 
-    actor_fn = functools.partial(losses.actor_loss, net=net, task=task, params=params)
+    actor_fn = functools.partial(
+        losses.actor_loss, net=net, task=task, params=params, saturation_weight=config.actor_saturation_weight
+    )
     (_, a_metrics), a_grads = jax.value_and_grad(actor_fn, has_aux=True)(nets.actor, critic, nets.normalizer, batch)
     a_updates, actor_opt = tx_actor.update(a_grads, nets.actor_opt, nets.actor)
     actor = optax.apply_updates(nets.actor, a_updates)

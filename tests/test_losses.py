@@ -226,6 +226,30 @@ def test_actor_loss_matches_numpy_and_skips_terminal_samples():
     np.testing.assert_allclose(np.asarray(q), qs, rtol=1e-5)
 
 
+def test_the_saturation_penalty_moves_a_saturated_actor_that_q_cannot():
+    """|z| > 2: the plain loss's gradient through tanh' ~ 0 vanishes, the penalty's does not and points to |z|
+    smaller; |z| <= 2 everywhere: the penalty is zero and the loss is the plain one."""
+    net = _net()
+    critic, _, actor = _layers(net)
+    plain, m = _actor_loss(net)(actor, critic, NORMALIZER, BATCH)
+    with_penalty, _ = losses.actor_loss(
+        actor, critic, NORMALIZER, BATCH, net=net, task=TASK, params=PARAMS, saturation_weight=1.0
+    )
+    assert float(m["actor_saturated"]) == 0.0 and float(with_penalty) == float(plain)
+    big = [*actor[:-1], dict(actor[-1], b=actor[-1]["b"] + 30.0)]  # z ~ 30: tanh'(30) = 0 in float32
+    g_plain = jax.grad(lambda a: _actor_loss(net)(a, critic, NORMALIZER, BATCH)[0])(big)
+    g_pen = jax.grad(
+        lambda a: losses.actor_loss(
+            a, critic, NORMALIZER, BATCH, net=net, task=TASK, params=PARAMS, saturation_weight=1.0
+        )[0]
+    )(big)
+    assert float(jnp.max(jnp.abs(g_plain[-1]["b"]))) < 1e-6
+    assert float(jnp.min(g_pen[-1]["b"])) > 1.0, "descent lowers z"
+    _, m_big = _actor_loss(net)(big, critic, NORMALIZER, BATCH)
+    assert float(m_big["actor_saturated"]) == 1.0
+    np.testing.assert_allclose(float(losses.saturation_penalty(jnp.asarray([3.0, -1.0, -4.5]))), 1.0 + 2.5**2)
+
+
 def test_actor_loss_all_terminal_is_zero():
     net = _net()
     critic, _, actor = _layers(net)
@@ -350,4 +374,4 @@ def test_gradient_step_order():
     np.testing.assert_allclose(
         float(metrics["actor_loss"]), float(_actor_loss(net)(actor, critic1, NORMALIZER, BATCH)[0]), rtol=1e-5
     )
-    assert set(metrics) == {"critic_loss", "value_error", "gradient_error", "actor_loss"}
+    assert set(metrics) == {"critic_loss", "value_error", "gradient_error", "actor_loss", "actor_saturated"}

@@ -304,3 +304,29 @@ def test_a_tiny_torchrl_run_trains_resumes_and_acts_in_the_env(tmp_path):
     # and its JAX export is the policy the evaluation scored
     obs = jnp.asarray(rollout["observation"].numpy())
     np.testing.assert_allclose(np.asarray(resumed.policy()(obs)), rollout["action"].numpy(), rtol=1e-5, atol=1e-6)
+
+
+def test_the_actor_saturation_penalty_equals_the_jax_one():
+    """A saturated actor (output kernel scaled up: most |z| > 2): the torch loss with the saturation penalty and its
+    gradients equal the JAX path's, and the penalty is there (the loss differs from the plain mean Q)."""
+    config = CactoConfig.for_task(TASK_ID, network=NET)
+    nets = _jax_nets(config)
+    last = dict(nets.actor[-1], w=nets.actor[-1]["w"] * 300.0)
+    nets = dataclasses.replace(nets, actor=[*nets.actor[:-1], last])
+    tt, actor, critic, _ = _torch_nets(config, nets)
+    batch, td = _batch(tt, seed=2)
+    kw = dict(net=config.network, task=tt.task, params=tt.params)
+    (a_jax, m_jax), a_grads = jax.value_and_grad(jax_losses.actor_loss, has_aux=True)(
+        nets.actor, nets.critic, nets.normalizer, batch, saturation_weight=0.5, **kw
+    )
+    assert float(m_jax["actor_saturated"]) > 0.5
+    assert float(a_jax) > float(m_jax["actor_loss"]) + 1.0, "the penalty is part of the loss"
+    loss = CactoLoss(actor_module(actor), critic_module(critic), tt, saturation_weight=0.5)
+    a_torch, _ = loss.loss_actor(td)
+    np.testing.assert_allclose(float(a_torch.detach()), float(a_jax), rtol=1e-4)
+    a_torch.backward()
+    _assert_grads_equal(actor, a_grads, what="actor")
+    with pytest.raises(ValueError, match="saturation_weight"):
+        CactoLoss(actor_module(actor), critic_module(critic), tt, saturation_weight=-1.0)
+    with pytest.raises(ValueError, match="preactivation"):
+        CactoLoss(actor_module(torch.nn.Tanh()), critic_module(critic), tt, saturation_weight=1.0)

@@ -15,7 +15,9 @@ Each item is one TO phase (reference/algorithm.md, steps 1 and 2; the JAX path i
      rollout, computed in torch through the task's own hooks (``TorchTask``): obs_k = observation(x_k),
      a_k = clip(policy(obs_k), -1, 1), u_k = action_to_control(a_k), x_{k+1} = dynamics(x_k, u_k);
   3. one batched iLQR solve (``cacto_algo.trajopt.solve_batch``) with the calibrated budget of the warm start;
-     unsuccessful solves are dropped;
+     with ``config.to_explore`` > 0, from the second phase on, also from random-prefix warm starts, keeping the
+     best per start state (``cacto_algo.training.phase_solve``, the JAX path's own); unsuccessful solves are
+     dropped;
   4. the TD(n) samples of every kept solution (``cacto_algo.buffer.td_targets``) as a TensorDict of batch size
      [S] with the keys of ``cacto_algo.torchrl.losses`` (state, observation, observation_jacobian, cost_to_go,
      bootstrap_observation, bootstrap_state, done, value_gradient, terminal), float32 on ``device``.
@@ -44,7 +46,6 @@ from tensordict.nn import TensorDictModule
 from cacto_algo import buffer as replay
 from cacto_algo import training
 from cacto_algo.config import CactoConfig
-from cacto_algo.trajopt import solve_batch
 from cacto_envs.adapters.torch import TorchTask
 from cacto_envs.task import Params, Task
 
@@ -178,7 +179,7 @@ class TrajOptCollector:
             us_init = jnp.asarray(self.policy_controls(torch.as_tensor(np.asarray(x0s, np.float32))).numpy())
             us_init, _ = training.phase_warm_starts(task, params, config, x0s, us_init)
         ilqr = training.phase_ilqr_config(task, config, warm)
-        sol = solve_batch(task, x0s, us_init, params=params, config=ilqr)
+        sol, explore = training.phase_solve(task, params, config, i, x0s, us_init, ilqr, k_starts)
         keep = np.asarray(sol.success)
         rows = jax.device_get(_targets(task, params, sol.xs, sol.us, sol.value_grad, n=config.td_n))
         mask = np.repeat(keep, task.horizon + 1)
@@ -205,6 +206,7 @@ class TrajOptCollector:
             "to_mean_iterations": float(np.mean(np.asarray(sol.iterations))),
             "to_mean_cost": float(np.mean(np.asarray(sol.cost)[keep])) if keep.any() else None,
             "to_seconds": time.perf_counter() - t0,
+            **explore,
         }
         if pick is not None:
             self.last_phase["bic_selected_log_variance"] = float(np.mean(pick.selected_log_variance))

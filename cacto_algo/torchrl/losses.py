@@ -42,6 +42,7 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule
 from torchrl.objectives import LossModule
 
+from cacto_algo.losses import SATURATION_Z
 from cacto_envs.adapters.torch import TorchTask
 
 SOBOLEV, VALUE = "sobolev", "value"
@@ -68,6 +69,9 @@ class CactoLoss(LossModule):
         loss differentiates through.
       critic_loss: "sobolev" (CACTO-SL, CACTO-BIC) or "value" (CACTO).
       gradient_weight: k_s of the Sobolev term.
+      saturation_weight: w of the actor's saturation penalty on its pre-tanh outputs z (the JAX path's
+        ``cacto_algo.losses.actor_loss``): w mean sum_i max(|z_i| - SATURATION_Z, 0)^2; > 0 needs an actor module
+        with ``preactivation`` (``CactoActor``).
     """
 
     @dataclasses.dataclass
@@ -104,12 +108,20 @@ class CactoLoss(LossModule):
         *,
         critic_loss: str = SOBOLEV,
         gradient_weight: float = 1000.0,
+        saturation_weight: float = 0.0,
     ):
         super().__init__()
         if critic_loss not in (SOBOLEV, VALUE):
             raise ValueError(f"critic_loss must be {SOBOLEV!r} or {VALUE!r}, got {critic_loss!r}")
         if not gradient_weight >= 0:
             raise ValueError(f"gradient_weight must be >= 0, got {gradient_weight}")
+        if not saturation_weight >= 0:
+            raise ValueError(f"saturation_weight must be >= 0, got {saturation_weight}")
+        if saturation_weight and not hasattr(getattr(actor_network, "module", None), "preactivation"):
+            raise ValueError(
+                "saturation_weight > 0 needs an actor module with a preactivation(obs) method (CactoActor)"
+            )
+        self.saturation_weight = float(saturation_weight)
         self.task = task if isinstance(task, TorchTask) else TorchTask(task)
         self.critic_loss_type = critic_loss
         self.gradient_weight = float(gradient_weight)
@@ -164,19 +176,28 @@ class CactoLoss(LossModule):
         return loss, {"value_error": value_error.detach(), "gradient_error": gradient_error.detach()}
 
     def loss_actor(self, tensordict: TensorDictBase) -> tuple[torch.Tensor, dict]:
-        """(mean Q(x, mu(x)) over the non-terminal samples, {}) with the critic's current weights, detached."""
+        """(mean Q(x, mu(x)) over the non-terminal samples (+ the saturation penalty), {}) with the critic's current
+        weights, detached."""
         k = self.tensor_keys
         _check_batch(tensordict, [k.state, k.observation, k.terminal], "CactoLoss.loss_actor")
         x = tensordict.get(k.state).detach()
         td = TensorDict({self.actor_network.in_keys[0]: tensordict.get(k.observation).detach()}, batch_size=x.shape[:1])
         with self.actor_network_params.to_module(self.actor_network):
-            action = self.actor_network(td).get(k.action)
+            if self.saturation_weight:
+                z = self.actor_network.module.preactivation(td.get(self.actor_network.in_keys[0]))
+                action = torch.tanh(z)
+            else:
+                action = self.actor_network(td).get(k.action)
         tt = self.task
         u = tt.action_to_control(action)
         x_next = tt.dynamics(x, u)
         q = tt.running_cost(x, u) + self._value(self.value_network_params.detach(), tt.observation(x_next))
         weight = (~tensordict.get(k.terminal).reshape(-1)).to(q.dtype)
-        loss = torch.sum(weight * q) / torch.clamp(torch.sum(weight), min=1.0)
+        total = torch.clamp(torch.sum(weight), min=1.0)
+        loss = torch.sum(weight * q) / total
+        if self.saturation_weight:
+            penalty = torch.sum(torch.clamp(z.abs() - SATURATION_Z, min=0.0) ** 2, dim=-1)
+            loss = loss + self.saturation_weight * torch.sum(weight * penalty) / total
         return loss, {}
 
     def forward(self, tensordict: TensorDictBase) -> TensorDict:

@@ -170,11 +170,15 @@ class CactoActor(_Normalized):
             _uniform_(lin.weight, (0.1 / math.sqrt(fan_in)) if last else math.sqrt(6.0 / fan_in), generator)
             _uniform_(lin.bias, 0.0, generator)
 
-    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+    def preactivation(self, observation: torch.Tensor) -> torch.Tensor:
+        """z(obs), the output before the tanh (mu = tanh z; the actor loss's saturation penalty reads it)."""
         h = self.normalize(observation)
         for lin in self.layers[:-1]:
             h = nn.functional.leaky_relu(lin(h), negative_slope=self.slope)
-        return torch.tanh(self.layers[-1](h))
+        return self.layers[-1](h)
+
+    def forward(self, observation: torch.Tensor) -> torch.Tensor:
+        return torch.tanh(self.preactivation(observation))
 
 
 def critic_module(critic: CactoCritic, in_key="observation", out_key="state_value") -> TensorDictModule:

@@ -102,6 +102,7 @@ def build(task_id: str, config: CactoConfig, seed: int, device: str = "cpu") -> 
         tt,
         critic_loss=SOBOLEV if config.critic_loss == "sobolev" else VALUE,
         gradient_weight=config.gradient_weight,
+        saturation_weight=config.actor_saturation_weight,
     )
     std_critic = std_loss = std_opt = None
     if config.std_critic:
@@ -303,7 +304,7 @@ def train(
             prog = {
                 "iteration": i + 1,
                 "updates": prog["updates"] + done_steps,
-                "to_problems": prog["to_problems"] + phase["to_batch"],
+                "to_problems": prog["to_problems"] + phase["to_batch"] + phase.get("to_explored", 0),
                 "to_failed": prog["to_failed"] + phase["to_batch"] - phase["to_kept"],
                 "wall_seconds": time.perf_counter() - t_start,
             }
