@@ -4,14 +4,6 @@ covers it, and expose the task ids."""
 import os
 
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
-# One persistent JAX compilation cache for the test run (both xdist workers and the CLI tests' subprocesses read
-# these variables): many tests compile the same programs (a task's rollout, derivatives, iLQR loop) under new jit
-# wrappers, and a program compiled once is then loaded from disk. Keys include the program and the jax/XLA
-# versions, so a stale entry is never used; the folder is pytest's own cache (ignored by git).
-_JAX_CACHE = os.path.join(os.path.dirname(os.path.dirname(os.path.abspath(__file__))), ".pytest_cache", "jax")
-os.environ.setdefault("JAX_COMPILATION_CACHE_DIR", _JAX_CACHE)
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS", "0.2")
-os.environ.setdefault("JAX_PERSISTENT_CACHE_MIN_ENTRY_SIZE_BYTES", "0")
 
 try:  # torch on a shared 2-core machine: one thread, or SB3/TorchRL run 6-10x slower
     import torch
@@ -24,3 +16,14 @@ import cacto_envs  # noqa: E402,F401  (registers the Cacto* tasks)
 import tests.thirdparty.pendulum  # noqa: E402,F401  (registers ThirdPartyPendulum-v0 via register_task only)
 
 THIRD_PARTY_ID = "ThirdPartyPendulum-v0"
+
+#: Registry tasks whose registry-wide cases run in the slow run only (``pytest -m slow``): the moving-target
+#: planner shares its model, cost and views with CactoAlienGoPlanner-v0, which the default run covers.
+SLOW_REGISTRY_IDS = ("CactoAlienGoPlanner-v1",)
+
+
+def registry_params(task_ids, slow=SLOW_REGISTRY_IDS):
+    """``task_ids`` as pytest params, those in ``slow`` marked slow (for ``@pytest.mark.parametrize``)."""
+    import pytest
+
+    return [pytest.param(t, marks=pytest.mark.slow) if t in slow else t for t in task_ids]

@@ -13,7 +13,7 @@ import torch
 
 import cacto_envs
 from cacto_envs.adapters.torch import TorchTask, _Hook
-from tests.conftest import THIRD_PARTY_ID
+from tests.conftest import THIRD_PARTY_ID, registry_params
 from tests.thirdparty.pendulum import DampedPendulum
 
 TASK_IDS = cacto_envs.list_tasks()
@@ -53,7 +53,7 @@ def _jax_reference(task, params, x, u, weights):
     return jax.device_get(reference(x, u))
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_values_and_gradients_match_jax(task_id):
     tt = TorchTask(task_id)
     task, params = tt.task, tt.params
@@ -82,7 +82,7 @@ def test_values_and_gradients_match_jax(task_id):
             np.testing.assert_allclose(got.numpy(), want, rtol=1e-4, atol=1e-5 * scale, err_msg=f"{name} d/d{arg}")
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_observation_and_action_hooks_match_jax(task_id):
     """observation (value, VJP), its Jacobian and action_to_control equal JAX's own functions."""
     from cacto_envs import functional

@@ -18,12 +18,13 @@ from jax import lax
 import cacto_envs
 from cacto_envs.adapters.casadi import CasadiTask, casadi_functions, to_casadi
 from cacto_envs.tasks.toy1d import Toy1D
+from tests.conftest import registry_params
 
 N_POINTS = 20
 RTOL, ATOL = 1e-10, 1e-12
 
 
-@pytest.fixture(scope="module", params=cacto_envs.list_tasks())
+@pytest.fixture(scope="module", params=registry_params(cacto_envs.list_tasks()))
 def case(request):
     """(task, CasADi functions, states [N, n], controls [N, m]) for one registered task."""
     task = cacto_envs.make_task(request.param)

@@ -16,6 +16,7 @@ import pytest
 
 import cacto_envs
 from cacto_envs import functional
+from tests.conftest import registry_params
 
 TASK_IDS = cacto_envs.list_tasks()
 
@@ -40,7 +41,7 @@ def _random_actions(env_or_task, n_steps: int, seed: int) -> np.ndarray:
     return np.random.default_rng(seed).uniform(-1.1, 1.1, size=(n_steps, m)).astype(np.float32)
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_gymnasium_check_env_with_allow_listed_warnings_only(task_id):
     from gymnasium.utils.env_checker import check_env
 
@@ -52,7 +53,7 @@ def test_gymnasium_check_env_with_allow_listed_warnings_only(task_id):
     assert not unexpected, unexpected
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_stable_baselines3_check_env(task_id):
     from stable_baselines3.common.env_checker import check_env
 
@@ -63,7 +64,7 @@ def test_stable_baselines3_check_env(task_id):
     assert not unexpected, unexpected
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_torchrl_check_env_specs(task_id):
     from torchrl.envs import GymEnv
     from torchrl.envs.utils import check_env_specs
@@ -71,7 +72,7 @@ def test_torchrl_check_env_specs(task_id):
     check_env_specs(GymEnv(task_id), seed=0)
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_types_and_spaces(task_id):
     env = gym.make(task_id)
     task = env.unwrapped.task
@@ -85,7 +86,7 @@ def test_types_and_spaces(task_id):
     assert info["diverged"] is False
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_episode_terminates_exactly_at_the_horizon(task_id):
     env = gym.make(task_id)
     horizon = env.unwrapped.task.horizon
@@ -95,7 +96,7 @@ def test_episode_terminates_exactly_at_the_horizon(task_id):
     assert np.isclose(env.unwrapped.state[-1], horizon * env.unwrapped.task.dt, rtol=1e-5)
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_seeded_determinism_50_steps_exact(task_id):
     actions = _random_actions(gym.make(task_id), 50, seed=7)
     runs = []
@@ -115,7 +116,7 @@ def test_seeded_determinism_50_steps_exact(task_id):
     assert not np.array_equal(other, runs[0][: other.size])
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_pickle_round_trip_continues_identically(task_id):
     env = gym.make(task_id)
     env.reset(seed=3)
@@ -135,7 +136,7 @@ def test_pickle_round_trip_continues_identically(task_id):
     np.testing.assert_array_equal(vec.step(a)[0], vclone.step(a)[0])
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_render_rgb_array(task_id):
     env = gym.make(task_id, render_mode="rgb_array")
     env.reset(seed=0)
@@ -146,7 +147,7 @@ def test_render_rgb_array(task_id):
     assert frame.std() > 0  # not a blank picture
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_vector_env_equals_single_envs_step_for_step(task_id):
     n, seed = 3, 11
     vec = gym.make_vec(task_id, num_envs=n, vectorization_mode="vector_entry_point")
@@ -172,7 +173,8 @@ def test_vector_env_equals_single_envs_step_for_step(task_id):
             np.testing.assert_allclose(v_obs[i], obs, rtol=1e-5, atol=1e-5)
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+# 4096 environments of every task in the slow run; of the point mass in the default run (4-8 s a task, compiling)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS, slow=[t for t in TASK_IDS if t != "CactoPointMass-v0"]))
 def test_make_vec_large_batch(task_id):
     vec = gym.make_vec(task_id, num_envs=4096, vectorization_mode="vector_entry_point")
     obs, _ = vec.reset(seed=0)
@@ -181,7 +183,7 @@ def test_make_vec_large_batch(task_id):
     assert rew.shape == (4096,) and term.dtype == bool and np.all(np.isfinite(obs))
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_brax_env_under_jit(task_id):
     from brax import envs as brax_envs
 
@@ -207,7 +209,7 @@ def test_brax_env_under_jit(task_id):
     np.testing.assert_allclose(np.asarray(rewards), gym_rewards, rtol=1e-5, atol=1e-6)
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_torchrl_brax_wrapper(task_id):
     from torchrl.envs.libs.brax import BraxWrapper
     from torchrl.envs.utils import check_env_specs

@@ -15,6 +15,7 @@ import pytest
 import cacto_envs
 from cacto_envs import functional
 from cacto_envs.task import Task
+from tests.conftest import registry_params
 
 TASK_IDS = cacto_envs.list_tasks()
 
@@ -49,7 +50,7 @@ def _random_point(task, params, key):
     return x, u
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_gradients_match_central_differences_float64(task_id):
     with jax.enable_x64(True):
         task = cacto_envs.make_task(task_id)
@@ -73,7 +74,7 @@ def test_gradients_match_central_differences_float64(task_id):
                 np.testing.assert_allclose(analytic, numeric, rtol=1e-6, atol=1e-6 * scale, err_msg=f"{task_id} {name}")
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_sum_of_rewards_equals_minus_objective(task_id):
     env = gym.make(task_id)
     task, params = env.unwrapped.task, env.unwrapped.params
@@ -101,7 +102,7 @@ def test_sum_of_rewards_equals_minus_objective(task_id):
             assert infos[-1]["diverged"] and np.isfinite(total), (task_id, J)
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_initial_states_are_feasible_and_finite(task_id):
     task = cacto_envs.make_task(task_id)
     params = task.default_params()
@@ -114,7 +115,7 @@ def test_initial_states_are_feasible_and_finite(task_id):
     assert float(jnp.std(x0s[:, :-1], axis=0).min()) > 0  # a distribution, not one point
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_action_map_is_linear_onto_bounds_and_clips(task_id):
     task = cacto_envs.make_task(task_id)
     params = task.default_params()
@@ -129,7 +130,7 @@ def test_action_map_is_linear_onto_bounds_and_clips(task_id):
     np.testing.assert_allclose(functional.control_to_action(task, params, to_u(a)), a, atol=1e-6)
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_time_is_the_last_state_component(task_id):
     task = cacto_envs.make_task(task_id)
     params = task.default_params()
@@ -140,7 +141,7 @@ def test_time_is_the_last_state_component(task_id):
     assert task.running_cost(x, u, params).shape == () and task.terminal_cost(x, params).shape == ()
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_bad_actions_raise_clear_errors(task_id):
     env = gym.make(task_id)
     env.reset(seed=0)
@@ -205,7 +206,7 @@ class _Diverging(Task):
         return self.base.observation(x, params)
 
 
-@pytest.mark.parametrize("task_id", TASK_IDS)
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_non_finite_state_terminates_with_diverged_flag(task_id):
     from cacto_envs.adapters.gymnasium import CactoEnv, CactoVectorEnv
 

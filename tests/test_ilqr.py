@@ -280,7 +280,14 @@ def test_value_gradient_matches_finite_differences():
 # compile. The manipulator's iLQR also runs in the default set in test_evaluate; the Reacher's hooks in the
 # conformance suites (the iLQR code is the same for every task); the planner v0's (28 s idle) in the slow set
 # with v1's and the planners' iLQR-vs-IPOPT test. Slow, so the default run fits its budget.
-_SLOW_TO_COMPILE = {"CactoAlienGoPlanner-v0", "CactoAlienGoPlanner-v1", "CactoReacher-v0", "CactoManipulator-v0"}
+_SLOW_TO_COMPILE = {
+    "CactoAlienGoPlanner-v0",
+    "CactoAlienGoPlanner-v1",
+    "CactoReacher-v0",
+    "CactoManipulator-v0",
+    "CactoDubinsCar-v0",  # 16 s
+    "CactoSingleIntegrator-v0",  # 13 s (the point mass's and Toy1D's cases run the same solver)
+}
 
 
 @pytest.mark.parametrize(
