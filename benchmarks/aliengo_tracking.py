@@ -53,7 +53,7 @@ from brax.training.agents.ppo import networks as ppo_networks
 from baselines.cat import host_ppo
 from baselines.cat.brax_ppo import CaTPPOConfig, CaTPPOSnapshot, make_networks, train
 from baselines.cat.core import CaTSpec
-from cacto_envs.tasks.aliengo import tracking, tracking_env
+from cacto_envs.tasks.aliengo import plan_pool, tracking, tracking_env
 from cacto_envs.tasks.aliengo.tracking_vector import AlienGoTrackingVectorEnv
 
 RESULTS = Path(__file__).resolve().parent / "results"
@@ -376,7 +376,25 @@ def main(argv: list[str] | None = None) -> int:
         metavar="N",
         help="no training: evaluate OUT/checkpoint.pkl's policy in MuJoCo on N random plans into --results",
     )
+    parser.add_argument(
+        "--plan-pool",
+        help="a plan pool (.npz, benchmarks.aliengo_plan_pool: the step planner's walks) to draw training plans from "
+        "(mujoco backend)",
+    )
+    parser.add_argument(
+        "--pool-fraction", type=float, default=0.5, help="the share of training episodes whose plan is from the pool"
+    )
+    parser.add_argument(
+        "--init-from",
+        metavar="DIR",
+        help="start a fresh run (OUT) from the policy, value, optimizer and normalizer of DIR/checkpoint.pkl "
+        "(fine-tuning; its env-step count carries on)",
+    )
     args = parser.parse_args(argv)
+    if args.plan_pool and args.backend != "mujoco":
+        parser.error("--plan-pool needs --backend mujoco")
+    if not 0.0 < args.pool_fraction <= 1.0:
+        parser.error("--pool-fraction must be in (0, 1]")
     suffix = "" if args.backend == "mjx" else f"_{args.backend}"
     args.results = args.results or str(RESULTS / f"aliengo_tracking{suffix}_cpu.json")
     args.plots = args.plots or str(RESULTS / "plots" / f"aliengo_tracking{suffix}")
@@ -399,8 +417,20 @@ def main(argv: list[str] | None = None) -> int:
         reward = dataclasses.replace(task_config.reward, sigma_feet=args.sigma_feet)
         task_config = dataclasses.replace(task_config, reward=reward)
 
+    if args.plan_pool:  # (absent without a pool, likewise)
+        settings["plan_pool"] = {"file": args.plan_pool, "fraction": args.pool_fraction}
+    if args.init_from:
+        settings["init_from"] = args.init_from
+
     resume, curve, elapsed_before, epochs_done = None, [], 0.0, 0
     checkpoint = out / CHECKPOINT
+    if args.init_from and not checkpoint.exists():
+        source = Path(args.init_from) / CHECKPOINT
+        if not source.exists():
+            raise SystemExit(f"--init-from: no {source}")
+        with open(source, "rb") as f:
+            resume = pickle.load(f)["snapshot"]
+        print(f"initialized from {source}: {resume.env_steps} env steps", flush=True)
     if args.resume and checkpoint.exists():
         with open(checkpoint, "rb") as f:
             saved = pickle.load(f)
@@ -425,7 +455,10 @@ def main(argv: list[str] | None = None) -> int:
         env = tracking_env.AlienGoTrackingBraxEnv(task_config)
         evaluate = make_evaluator(env, cfg, args.eval_envs)
     else:
-        env = AlienGoTrackingVectorEnv(args.num_envs, task_config)
+        pool = None if not args.plan_pool else plan_pool.load(args.plan_pool)
+        env = AlienGoTrackingVectorEnv(
+            args.num_envs, task_config, plan_pool=pool, pool_fraction=args.pool_fraction if pool else 0.0
+        )
         evaluate = make_mujoco_evaluator(cfg, args.eval_envs, seed=10_000 + args.seed, config=task_config)
     state = {"epochs": epochs_done, "last_metrics": {}}
 

@@ -58,18 +58,40 @@ class AlienGoTrackingVectorEnv(gymnasium.vector.VectorEnv):
       num_envs: N >= 1.
       config: the task's settings (default ``tracking.TrackingConfig()``).
       max_episode_steps: control steps after which an episode is truncated (default: the longest random plan).
+      plan_pool: optional plans [K, ...] (a batched TrotPlan with ``config.plan.n_phases`` phases, each starting
+        at the origin at rest: ``plan_pool.planner_plans``, the step planner's walks).
+      pool_fraction: the probability that an episode's plan is drawn (uniformly) from ``plan_pool`` instead of
+        ``trot_plan.random_plan``; in [0, 1], > 0 needs a pool.
     """
 
     metadata = {"render_modes": [], "autoreset_mode": AutoresetMode.SAME_STEP}
 
     def __init__(
-        self, num_envs: int, config: tracking.TrackingConfig | None = None, max_episode_steps: int | None = None
+        self,
+        num_envs: int,
+        config: tracking.TrackingConfig | None = None,
+        max_episode_steps: int | None = None,
+        plan_pool=None,
+        pool_fraction: float = 0.0,
     ):
         if isinstance(num_envs, bool) or not isinstance(num_envs, int) or num_envs < 1:
             raise ValueError(f"num_envs must be a positive int, got {num_envs!r}")
         self.config = config = tracking.TrackingConfig() if config is None else config
         plan = config.plan
-        longest = int(np.ceil(plan.n_phases * plan.duration_range[1] / config.control_dt)) + 1
+        if not 0.0 <= pool_fraction <= 1.0:
+            raise ValueError(f"pool_fraction must be in [0, 1], got {pool_fraction}")
+        if pool_fraction > 0 and plan_pool is None:
+            raise ValueError("pool_fraction > 0 needs a plan_pool")
+        if plan_pool is not None:
+            shape = np.shape(plan_pool.durations)
+            if len(shape) != 2 or shape[0] < 1 or shape[1] != plan.n_phases:
+                raise ValueError(f"plan_pool must hold [K >= 1, {plan.n_phases}] phase durations, got {shape}")
+            plan_pool = jax.tree.map(lambda a: np.asarray(a, np.float32), plan_pool)
+        self.plan_pool, self.pool_fraction = plan_pool, float(pool_fraction)
+        longest_duration = plan.duration_range[1]
+        if plan_pool is not None:
+            longest_duration = max(longest_duration, float(np.max(plan_pool.durations)))
+        longest = int(np.ceil(plan.n_phases * longest_duration / config.control_dt)) + 1
         self.max_episode_steps = longest if max_episode_steps is None else int(max_episode_steps)
         if self.max_episode_steps < 1:
             raise ValueError(f"max_episode_steps must be positive, got {max_episode_steps}")
@@ -93,7 +115,11 @@ class AlienGoTrackingVectorEnv(gymnasium.vector.VectorEnv):
     def _start(self, i: int) -> np.ndarray:
         """Reset env i (home keyframe, a fresh plan); its first observation."""
         key = jax.random.key(int(self._rng.integers(2**31 - 1)))
-        plan = tracking_env._float32(tracking_env._random_plan(key, self.config.plan))
+        if self.pool_fraction > 0 and self._rng.random() < self.pool_fraction:
+            j = int(self._rng.integers(self.plan_pool.durations.shape[0]))
+            plan = jax.tree.map(lambda a: a[j], self.plan_pool)
+        else:
+            plan = tracking_env._float32(tracking_env._random_plan(key, self.config.plan))
         data = self.datas[i]
         mujoco.mj_resetDataKeyframe(self.model, data, self._home)
         mujoco.mj_forward(self.model, data)
