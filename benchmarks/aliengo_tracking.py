@@ -12,6 +12,10 @@ the wall-time budget (``--minutes``, counted over all resumed runs, compiles inc
 in MuJoCo too (``make_mujoco_evaluator``), and the results go to aliengo_tracking_mujoco_cpu.json and
 plots/aliengo_tracking_mujoco/. On a CPU it does several times more env steps per second than MJX (measured
 rates in the results' curve: env_steps against wall_s). Its resume restarts the env's episodes.
+``--plan-pool FILE`` (mujoco) draws ``--pool-fraction`` of the training episodes' plans from a pool of the step
+planner's walks (``benchmarks.aliengo_plan_pool``) instead of random plans; the evaluations stay on random plans.
+``--init-from DIR`` starts a new run directory from DIR's checkpoint (policy, value, optimizer, normalizer):
+fine-tuning, e.g. a random-plan tracker on the planner's plans.
 
 After every epoch (``--epoch-steps`` training steps) the run writes, atomically (a temporary file, then
 ``os.replace``), ``OUT/checkpoint.pkl``: the learner, the batched env state (with CaT's running maxima), the PRNG
