@@ -177,7 +177,6 @@ def phase_solve(task: Task, params: Params, config: CactoConfig, iteration: int,
     state with the naive budget, keeping the best (``multistart.solve_explored``; its key is derived from the
     phase's start-state key ``key``, so the start states do not depend on ``to_explore``).
     """
-
     count = config.to_explore if iteration > 0 or config.to_explore_first else 0
     return multistart.solve_explored(
         task,

@@ -15,9 +15,9 @@ Each item is one TO phase (reference/algorithm.md, steps 1 and 2; the JAX path i
      rollout, computed in torch through the task's own hooks (``TorchTask``): obs_k = observation(x_k),
      a_k = clip(policy(obs_k), -1, 1), u_k = action_to_control(a_k), x_{k+1} = dynamics(x_k, u_k);
   3. one batched iLQR solve (``cacto_algo.trajopt.solve_batch``) with the calibrated budget of the warm start;
-     with ``config.to_explore`` > 0, from the second phase on, also from random-prefix warm starts, keeping the
-     best per start state (``cacto_algo.training.phase_solve``, the JAX path's own); unsuccessful solves are
-     dropped;
+     with ``config.to_explore`` > 0 (in the first phase only if ``config.to_explore_first``), also from
+     random-prefix warm starts, keeping the best per start state (``cacto_algo.training.phase_solve``, the JAX
+     path's own); unsuccessful solves are dropped;
   4. the TD(n) samples of every kept solution (``cacto_algo.buffer.td_targets``) as a TensorDict of batch size
      [S] with the keys of ``cacto_algo.torchrl.losses`` (state, observation, observation_jacobian, cost_to_go,
      bootstrap_observation, bootstrap_state, done, value_gradient, terminal), float32 on ``device``.
