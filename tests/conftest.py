@@ -17,9 +17,9 @@ import tests.thirdparty.pendulum  # noqa: E402,F401  (registers ThirdPartyPendul
 
 THIRD_PARTY_ID = "ThirdPartyPendulum-v0"
 
-#: Registry tasks whose registry-wide cases run in the slow run only (``pytest -m slow``): the moving-target
-#: planner shares its model, cost and views with CactoAlienGoPlanner-v0, which the default run covers.
-SLOW_REGISTRY_IDS = ("CactoAlienGoPlanner-v1",)
+#: Registry tasks whose registry-wide cases run in the slow run only (``pytest -m slow``): the two step planners
+#: (their registry-wide cases compile for ~80 s; tests/test_aliengo_planner.py covers them in the default run).
+SLOW_REGISTRY_IDS = ("CactoAlienGoPlanner-v0", "CactoAlienGoPlanner-v1")
 
 
 def registry_params(task_ids, slow=SLOW_REGISTRY_IDS):

@@ -286,7 +286,8 @@ _SLOW_TO_COMPILE = {
     "CactoReacher-v0",
     "CactoManipulator-v0",
     "CactoDubinsCar-v0",  # 16 s
-    "CactoSingleIntegrator-v0",  # 13 s (the point mass's and Toy1D's cases run the same solver)
+    "CactoSingleIntegrator-v0",  # 13 s
+    "CactoPointMass-v0",  # 7 s (Toy1D's and the third-party pendulum's cases run the same solver)
 }
 
 
