@@ -78,6 +78,7 @@ def test_planner_plans_start_at_the_origin_at_home_and_follow_the_walk(planner, 
         plan_pool.planner_plans(task, params, controller, x0s[0], N_PHASES)
 
 
+@pytest.mark.slow  # the default run is near its 10-minute budget on 2 cores
 def test_falling_walks_are_dropped(planner):
     task, params, x0s = planner
     controller = _controller(task, params, falling_rows=(1, 4))
@@ -90,6 +91,7 @@ def test_falling_walks_are_dropped(planner):
     assert plan_pool.size(pool) == 4
 
 
+@pytest.mark.slow  # the default run is near its 10-minute budget on 2 cores
 def test_the_vector_env_draws_its_plans_from_the_pool(planner):
     task, params, x0s = planner
     pool, _ = plan_pool.planner_plans(task, params, _controller(task, params), x0s, N_PHASES)

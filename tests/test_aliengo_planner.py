@@ -277,6 +277,7 @@ def test_ilqr_and_ipopt_reach_the_same_plans(x64, task_id):
         assert polish.cost >= float(sol.cost[b]) - 1e-8 * abs(polish.cost)
 
 
+@pytest.mark.slow  # the default run is near its 10-minute budget on 2 cores
 def test_outcomes_collisions_reaching_and_the_receding_walk():
     from cacto_envs.tasks.aliengo import outcomes
 

@@ -156,6 +156,7 @@ def test_schedule_with_a_wall_budget():
 # ---- tiny real trainings ---------------------------------------------------------------------------------------
 
 
+@pytest.mark.slow  # the default run is near its 10-minute budget on 2 cores
 def test_brax_ppo_trains_with_checkpoints(tmp_path):
     task_id = "CactoPointMass-v0"
     policy, log, elapsed = _train(BraxPPO(TINY_PPO), task_id, Budget(env_steps=150, checkpoints=3), tmp_path)
