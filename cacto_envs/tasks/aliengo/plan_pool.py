@@ -80,11 +80,6 @@ def size(pool: trot_plan.TrotPlan) -> int:
     return int(pool.durations.shape[0])
 
 
-def plan_at(pool: trot_plan.TrotPlan, i: int) -> trot_plan.TrotPlan:
-    """Plan ``i`` of a pool (numpy float32 arrays)."""
-    return jax.tree.map(lambda a: np.asarray(a[i], np.float32), pool)
-
-
 def save(path: str | os.PathLike, pool: trot_plan.TrotPlan) -> None:
     """Write a pool as one .npz (atomically: a temporary file, then a rename)."""
     path = os.fspath(path)
@@ -102,4 +97,4 @@ def load(path: str | os.PathLike) -> trot_plan.TrotPlan:
     return trot_plan.TrotPlan(**fields)
 
 
-__all__ = ["at_rest", "load", "plan_at", "planner_plans", "save", "shifted", "size"]
+__all__ = ["at_rest", "load", "planner_plans", "save", "shifted", "size"]
