@@ -115,6 +115,7 @@ DEFAULT_ALGO = "cacto-bic"
 TO_BUDGETS = ("calibrated", "naive")
 START_SAMPLINGS = ("uniform", "biased")
 START_SOURCES = ("distribution", "actor")
+ACTOR_TANH_GRADIENTS = ("exact", "inward")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -236,6 +237,13 @@ class CactoConfig:
         With w = 1 that share fell to 2-6%, but the final best-basin rates of seeds 0 / 1 were 0.77 / 0.75 (0.79 /
         0.70 with 2 explorations): the bang-bang warm starts of the saturated actor serve TO well there.
         Logged as ``actor_saturated`` (the share with |z| > 2) either way.
+      actor_tanh_gradient: how the actor loss differentiates the actor's output tanh: "inward" (the default,
+        ``losses.tanh_inward``: where a descent step would move a pre-activation toward 0, the critic's gradient
+        passes undamped by tanh', so a saturated actor can leave a bound the critic no longer wants; elsewhere the
+        exact gradient) or "exact" (the papers' loss). The loss's value, and the actor itself, are the same either
+        way. Not in the papers. Measured on the point mass (5-minute CACTO-BIC runs, one core each, seeds 0 / 1 /
+        2): final best-basin rates 0.94 / 0.96 / 0.80 with "inward", against 0.82 for seed 0 with "exact" in the
+        same session (the leaderboard's rows of both are ``benchmarks/results/runs/pointmass-paper``).
       target_rate: tau of the soft target-critic update, target <- target + tau (critic - target).
       chunk: gradient steps per compiled ``lax.scan`` call; the Python loop between two calls only updates
         the progress bar and checks the time budget, so K need not be a multiple of it (speed-neutral).
@@ -272,6 +280,7 @@ class CactoConfig:
     critic_lr: float = 5e-4
     actor_weight_decay: float = 1e-3
     actor_saturation_weight: float = 0.0
+    actor_tanh_gradient: str = "inward"
     critic_weight_decay: float = 1e-1
     target_rate: float = 1e-3
     chunk: int = 500
@@ -286,6 +295,10 @@ class CactoConfig:
             raise ValueError(f"to_budget must be one of {TO_BUDGETS}, got {self.to_budget!r}")
         if self.start_sampling not in START_SAMPLINGS:
             raise ValueError(f"start_sampling must be one of {START_SAMPLINGS}, got {self.start_sampling!r}")
+        if self.actor_tanh_gradient not in ACTOR_TANH_GRADIENTS:
+            raise ValueError(
+                f"actor_tanh_gradient must be one of {ACTOR_TANH_GRADIENTS}, got {self.actor_tanh_gradient!r}"
+            )
         if self.start_source not in START_SOURCES:
             raise ValueError(f"start_source must be one of {START_SOURCES}, got {self.start_source!r}")
         if self.start_sampling == "biased" and not self.std_critic:

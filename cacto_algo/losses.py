@@ -96,9 +96,38 @@ def q_value(
     return _q_of_action(critic_layers, normalizer, x, action, net=net, task=task, params=params)
 
 
+@jax.custom_vjp
+def tanh_inward(z: jax.Array) -> jax.Array:
+    """tanh(z), whose gradient passes undamped where descent moves z toward 0 (a one-sided straight-through tanh).
+
+    Backward, for the cotangent g = dL/dtanh: dL/dz = g where g * z > 0 (a descent step shrinks |z|: the loss
+    wants the action back from the bound), and g * tanh'(z) elsewhere (the exact gradient). A saturated actor
+    (|z| >> 1, tanh' ~ 0) thus still hears a critic that asks it to leave the bound, and nothing changes where
+    the critic asks for the bound or where tanh is not saturated (tanh' ~ 1 near 0). This is the "inverting
+    gradients" idea for bounded actions (Hausknecht and Stone, 2016) in its tanh form.
+    """
+    return jnp.tanh(z)
+
+
+def _tanh_inward_fwd(z):
+    return jnp.tanh(z), z
+
+
+def _tanh_inward_bwd(z, g):
+    slope = 1.0 - jnp.tanh(z) ** 2
+    return (jnp.where(g * z > 0, g, g * slope),)
+
+
+tanh_inward.defvjp(_tanh_inward_fwd, _tanh_inward_bwd)
+
+
 def saturation_penalty(z: jax.Array) -> jax.Array:
     """sum_i max(|z_i| - SATURATION_Z, 0)^2 over the last axis: zero while tanh(z) still responds."""
     return jnp.sum(jnp.maximum(jnp.abs(z) - SATURATION_Z, 0.0) ** 2, axis=-1)
+
+
+#: The actor's tanh by its backward pass (``CactoConfig.actor_tanh_gradient``).
+_TANHS = {"exact": jnp.tanh, "inward": tanh_inward}
 
 
 def actor_loss(
@@ -111,12 +140,15 @@ def actor_loss(
     task: Task,
     params: Params,
     saturation_weight: float = 0.0,
+    tanh_gradient: str = "exact",
 ):
     """The actor loss over the non-terminal samples of the batch, and its metrics.
 
     loss = mean Q(x, mu(x)) + saturation_weight * mean saturation_penalty(z(x)), mu = tanh(z). The penalty keeps
     the pre-activations where tanh has a gradient: a saturated actor (|z| >> 1) gets no gradient from Q through
-    tanh' ~ 0 and keeps its action whatever the critic learns later.
+    tanh' ~ 0 and keeps its action whatever the critic learns later. ``tanh_gradient`` "inward" differentiates
+    the tanh by :func:`tanh_inward` instead (the loss's value is the same; only its gradient changes). The
+    default here is the exact gradient; training passes ``CactoConfig.actor_tanh_gradient`` ("inward").
 
     Returns:
       (loss, {"actor_loss": mean Q, "actor_saturated": the share of action components with |z| > SATURATION_Z}).
@@ -125,7 +157,7 @@ def actor_loss(
         batch.x
     )
     q = jax.vmap(lambda x, a: _q_of_action(critic_layers, normalizer, x, a, net=net, task=task, params=params))(
-        batch.x, jnp.tanh(z)
+        batch.x, _TANHS[tanh_gradient](z)
     )
     weight = (~batch.terminal).astype(q.dtype)
     total = jnp.maximum(jnp.sum(weight), 1.0)

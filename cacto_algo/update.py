@@ -97,7 +97,12 @@ def gradient_step(
     critic = optax.apply_updates(nets.critic, c_updates)
 
     actor_fn = functools.partial(
-        losses.actor_loss, net=net, task=task, params=params, saturation_weight=config.actor_saturation_weight
+        losses.actor_loss,
+        net=net,
+        task=task,
+        params=params,
+        saturation_weight=config.actor_saturation_weight,
+        tanh_gradient=config.actor_tanh_gradient,
     )
     (_, a_metrics), a_grads = jax.value_and_grad(actor_fn, has_aux=True)(nets.actor, critic, nets.normalizer, batch)
     a_updates, actor_opt = tx_actor.update(a_grads, nets.actor_opt, nets.actor)

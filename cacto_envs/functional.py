@@ -62,9 +62,14 @@ class StepResult:
 
 
 def action_to_control(task: Task, params: Params, action: jax.Array) -> jax.Array:
-    """Map a policy action in [-1, 1]^m (clipped) linearly to the physical control bounds."""
+    """Map a policy action in [-1, 1]^m (clipped) linearly to the physical control bounds.
+
+    The gradient with respect to the action is the map's slope inside [-1, 1] including its ends, and 0 outside
+    (where the action was clipped). An action exactly at a bound (a saturated float32 tanh is 1.0) keeps the full
+    slope: ``jnp.clip`` alone would halve it there (JAX splits the gradient of max/min at ties).
+    """
     low, high = task.control_bounds(params)
-    a = jnp.clip(action, -1.0, 1.0)
+    a = jnp.where(jnp.abs(action) <= 1.0, action, jnp.clip(action, -1.0, 1.0))
     return low + 0.5 * (a + 1.0) * (high - low)
 
 

@@ -250,6 +250,42 @@ def test_the_saturation_penalty_moves_a_saturated_actor_that_q_cannot():
     np.testing.assert_allclose(float(losses.saturation_penalty(jnp.asarray([3.0, -1.0, -4.5]))), 1.0 + 2.5**2)
 
 
+def test_the_inward_tanh_passes_the_gradient_only_toward_zero():
+    """tanh_inward is tanh forward; backward, dL/dz = g where descent shrinks |z| (g z > 0), g tanh'(z) elsewhere."""
+    z = jnp.asarray([-24.0, -24.0, 5.0, 0.3, -0.7])
+    c = jnp.asarray([-1.0, 1.0, -1.0, 1.0, -2.0])  # L = sum c tanh(z): g = c
+    np.testing.assert_array_equal(np.asarray(losses.tanh_inward(z)), np.asarray(jnp.tanh(z)))
+    grad = jax.grad(lambda z: jnp.sum(c * losses.tanh_inward(z)))(z)
+    exact = np.asarray(c * (1.0 - jnp.tanh(z) ** 2))
+    #   z=-24, g=-1: descent raises z toward 0 -> g;  z=-24, g=+1: descent pushes out -> exact (0)
+    #   z=5, g=-1: out -> exact;  z=0.3, g=1: in -> g;  z=-0.7, g=-2: in -> g
+    np.testing.assert_allclose(np.asarray(grad), [-1.0, exact[1], exact[2], 1.0, -2.0], rtol=1e-6)
+    assert float(exact[0]) == 0.0, "float32 tanh'(24) is 0: the exact gradient cannot move this component"
+
+
+def test_the_inward_tanh_gradient_moves_a_saturated_actor_by_dq_da():
+    """A saturated actor (z ~ 30, u = +u_max) on the cart, whose Q wants a smaller u: the exact loss's gradient
+    vanishes; the inward one's output-bias gradient is the mean dQ/da over the non-terminal samples (tanh' read
+    as 1), and the loss's value is the same."""
+    net = _net()
+    critic, _, actor = _layers(net)
+    big = [*actor[:-1], dict(actor[-1], b=actor[-1]["b"] + 30.0)]
+    exact = _actor_loss(net)
+    inward = functools.partial(exact, tanh_gradient="inward")
+    assert float(inward(big, critic, NORMALIZER, BATCH)[0]) == float(exact(big, critic, NORMALIZER, BATCH)[0])
+    g_exact = jax.grad(lambda a: exact(a, critic, NORMALIZER, BATCH)[0])(big)
+    g_inward = jax.grad(lambda a: inward(a, critic, NORMALIZER, BATCH)[0])(big)
+    assert float(jnp.max(jnp.abs(g_exact[-1]["b"]))) < 1e-6
+    dq_da = jax.vmap(
+        jax.grad(lambda x, a: losses._q_of_action(critic, NORMALIZER, x, a, net=net, task=TASK, params=PARAMS), 1)
+    )(BATCH.x, jnp.ones((3, 1)))
+    keep = ~np.asarray(BATCH.terminal)
+    assert np.all(np.asarray(dq_da)[keep] > 0), "the case: Q wants the action down from +1 at every sample"
+    np.testing.assert_allclose(np.asarray(g_inward[-1]["b"]), np.asarray(dq_da)[keep].mean(0), rtol=1e-5)
+    with pytest.raises(ValueError, match="actor_tanh_gradient"):
+        CactoConfig(actor_tanh_gradient="linear")
+
+
 def test_actor_loss_all_terminal_is_zero():
     net = _net()
     critic, _, actor = _layers(net)

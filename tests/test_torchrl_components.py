@@ -306,6 +306,32 @@ def test_a_tiny_torchrl_run_trains_resumes_and_acts_in_the_env(tmp_path):
     np.testing.assert_allclose(np.asarray(resumed.policy()(obs)), rollout["action"].numpy(), rtol=1e-5, atol=1e-6)
 
 
+def test_the_inward_tanh_gradient_equals_the_jax_one():
+    """A saturated actor: the torch actor loss with tanh_gradient="inward" has the JAX path's value and gradients,
+    and they are not the exact loss's (which vanish where the actor is saturated)."""
+    config = CactoConfig.for_task(TASK_ID, network=NET)
+    nets = _jax_nets(config)
+    last = dict(nets.actor[-1], w=nets.actor[-1]["w"] * 300.0)
+    nets = dataclasses.replace(nets, actor=[*nets.actor[:-1], last])
+    tt, actor, critic, _ = _torch_nets(config, nets)
+    batch, td = _batch(tt, seed=3)
+    kw = dict(net=config.network, task=tt.task, params=tt.params)
+    (a_jax, _), a_grads = jax.value_and_grad(jax_losses.actor_loss, has_aux=True)(
+        nets.actor, nets.critic, nets.normalizer, batch, tanh_gradient="inward", **kw
+    )
+    exact_grads = jax.grad(lambda a: jax_losses.actor_loss(a, nets.critic, nets.normalizer, batch, **kw)[0])(nets.actor)
+    assert float(jnp.max(jnp.abs(a_grads[-1]["b"] - exact_grads[-1]["b"]))) > 1e-3, "inward differs from exact"
+    loss = CactoLoss(actor_module(actor), critic_module(critic), tt, tanh_gradient="inward")
+    a_torch, _ = loss.loss_actor(td)
+    np.testing.assert_allclose(float(a_torch.detach()), float(a_jax), rtol=1e-4)
+    a_torch.backward()
+    _assert_grads_equal(actor, a_grads, what="actor")
+    with pytest.raises(ValueError, match="tanh_gradient"):
+        CactoLoss(actor_module(actor), critic_module(critic), tt, tanh_gradient="linear")
+    with pytest.raises(ValueError, match="preactivation"):
+        CactoLoss(actor_module(torch.nn.Tanh()), critic_module(critic), tt, tanh_gradient="inward")
+
+
 def test_the_actor_saturation_penalty_equals_the_jax_one():
     """A saturated actor (output kernel scaled up: most |z| > 2): the torch loss with the saturation penalty and its
     gradients equal the JAX path's, and the penalty is there (the loss differs from the plain mean Q)."""

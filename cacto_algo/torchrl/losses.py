@@ -59,6 +59,21 @@ def _check_batch(td: TensorDictBase, keys: list, where: str) -> None:
         raise KeyError(f"{where}: the batch lacks {missing} (it has {sorted(map(str, td.keys()))})")
 
 
+class _TanhInward(torch.autograd.Function):
+    """tanh, whose gradient passes undamped where descent moves z toward 0 (``cacto_algo.losses.tanh_inward``)."""
+
+    @staticmethod
+    def forward(ctx, z):
+        y = torch.tanh(z)
+        ctx.save_for_backward(z, y)
+        return y
+
+    @staticmethod
+    def backward(ctx, g):
+        z, y = ctx.saved_tensors
+        return torch.where(g * z > 0, g, g * (1.0 - y * y))
+
+
 class CactoLoss(LossModule):
     """The CACTO critic (value or Sobolev, TD(n) targets with a target critic) and model-based actor losses.
 
@@ -72,6 +87,10 @@ class CactoLoss(LossModule):
       saturation_weight: w of the actor's saturation penalty on its pre-tanh outputs z (the JAX path's
         ``cacto_algo.losses.actor_loss``): w mean sum_i max(|z_i| - SATURATION_Z, 0)^2; > 0 needs an actor module
         with ``preactivation`` (``CactoActor``).
+      tanh_gradient: "exact", or "inward" (the JAX path's ``cacto_algo.losses.tanh_inward``: where a descent step
+        would move a pre-activation toward 0 the gradient passes undamped by tanh'); "inward" needs a
+        ``preactivation`` too. The default here is the exact gradient of the loss; the training entry
+        (``cacto_algo.torchrl.trainer``) passes ``CactoConfig.actor_tanh_gradient``, "inward" by default.
     """
 
     @dataclasses.dataclass
@@ -109,19 +128,26 @@ class CactoLoss(LossModule):
         critic_loss: str = SOBOLEV,
         gradient_weight: float = 1000.0,
         saturation_weight: float = 0.0,
+        tanh_gradient: str = "exact",
     ):
         super().__init__()
+        if tanh_gradient not in ("exact", "inward"):
+            raise ValueError(f"tanh_gradient must be 'exact' or 'inward', got {tanh_gradient!r}")
         if critic_loss not in (SOBOLEV, VALUE):
             raise ValueError(f"critic_loss must be {SOBOLEV!r} or {VALUE!r}, got {critic_loss!r}")
         if not gradient_weight >= 0:
             raise ValueError(f"gradient_weight must be >= 0, got {gradient_weight}")
         if not saturation_weight >= 0:
             raise ValueError(f"saturation_weight must be >= 0, got {saturation_weight}")
-        if saturation_weight and not hasattr(getattr(actor_network, "module", None), "preactivation"):
+        if (saturation_weight or tanh_gradient == "inward") and not hasattr(
+            getattr(actor_network, "module", None), "preactivation"
+        ):
             raise ValueError(
-                "saturation_weight > 0 needs an actor module with a preactivation(obs) method (CactoActor)"
+                "saturation_weight > 0 and tanh_gradient='inward' need an actor module with a preactivation(obs) "
+                "method (CactoActor)"
             )
         self.saturation_weight = float(saturation_weight)
+        self.tanh_gradient = tanh_gradient
         self.task = task if isinstance(task, TorchTask) else TorchTask(task)
         self.critic_loss_type = critic_loss
         self.gradient_weight = float(gradient_weight)
@@ -183,9 +209,9 @@ class CactoLoss(LossModule):
         x = tensordict.get(k.state).detach()
         td = TensorDict({self.actor_network.in_keys[0]: tensordict.get(k.observation).detach()}, batch_size=x.shape[:1])
         with self.actor_network_params.to_module(self.actor_network):
-            if self.saturation_weight:
+            if self.saturation_weight or self.tanh_gradient == "inward":
                 z = self.actor_network.module.preactivation(td.get(self.actor_network.in_keys[0]))
-                action = torch.tanh(z)
+                action = _TanhInward.apply(z) if self.tanh_gradient == "inward" else torch.tanh(z)
             else:
                 action = self.actor_network(td).get(k.action)
         tt = self.task

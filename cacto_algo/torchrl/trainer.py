@@ -103,6 +103,7 @@ def build(task_id: str, config: CactoConfig, seed: int, device: str = "cpu") -> 
         critic_loss=SOBOLEV if config.critic_loss == "sobolev" else VALUE,
         gradient_weight=config.gradient_weight,
         saturation_weight=config.actor_saturation_weight,
+        tanh_gradient=config.actor_tanh_gradient,
     )
     std_critic = std_loss = std_opt = None
     if config.std_critic:
