@@ -397,7 +397,8 @@ def test_gradient_step_order():
     g_c = jax.grad(lambda c: _critic_loss(net, True)(c, target, NORMALIZER, BATCH)[0])(critic)
     upd, _ = tx_c.update(g_c, tx_c.init(critic), critic)
     critic1 = optax.apply_updates(critic, upd)
-    g_a = jax.grad(lambda a: _actor_loss(net)(a, critic1, NORMALIZER, BATCH)[0])(actor)
+    actor_loss = functools.partial(_actor_loss(net), tanh_gradient=config.actor_tanh_gradient)  # the default
+    g_a = jax.grad(lambda a: actor_loss(a, critic1, NORMALIZER, BATCH)[0])(actor)
     upd, _ = tx_a.update(g_a, tx_a.init(actor), actor)
     actor1 = optax.apply_updates(actor, upd)
     target1 = jax.tree_util.tree_map(lambda t, c: t + 0.25 * (c - t), target, critic1)
@@ -405,7 +406,7 @@ def test_gradient_step_order():
         for a, b in zip(jax.tree_util.tree_leaves(got), jax.tree_util.tree_leaves(want)):
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-5, atol=1e-7)
     # the actor step with the OLD critic would be another step (so the check above can tell)
-    g_old = jax.grad(lambda a: _actor_loss(net)(a, critic, NORMALIZER, BATCH)[0])(actor)
+    g_old = jax.grad(lambda a: actor_loss(a, critic, NORMALIZER, BATCH)[0])(actor)
     assert not np.allclose(ravel_pytree(g_old)[0], ravel_pytree(g_a)[0], rtol=1e-3)
     np.testing.assert_allclose(
         float(metrics["actor_loss"]), float(_actor_loss(net)(actor, critic1, NORMALIZER, BATCH)[0]), rtol=1e-5

@@ -306,16 +306,21 @@ def test_a_tiny_torchrl_run_trains_resumes_and_acts_in_the_env(tmp_path):
     np.testing.assert_allclose(np.asarray(resumed.policy()(obs)), rollout["action"].numpy(), rtol=1e-5, atol=1e-6)
 
 
-def test_the_inward_tanh_gradient_equals_the_jax_one():
-    """A saturated actor: the torch actor loss with tanh_gradient="inward" has the JAX path's value and gradients,
-    and they are not the exact loss's (which vanish where the actor is saturated)."""
+def _saturated(seed):
+    """Both paths' networks with a saturated actor (output kernel x300: most |z| > 2), a batch, the loss kwargs."""
     config = CactoConfig.for_task(TASK_ID, network=NET)
     nets = _jax_nets(config)
     last = dict(nets.actor[-1], w=nets.actor[-1]["w"] * 300.0)
     nets = dataclasses.replace(nets, actor=[*nets.actor[:-1], last])
     tt, actor, critic, _ = _torch_nets(config, nets)
-    batch, td = _batch(tt, seed=3)
-    kw = dict(net=config.network, task=tt.task, params=tt.params)
+    batch, td = _batch(tt, seed=seed)
+    return config, nets, tt, actor, critic, batch, td, dict(net=config.network, task=tt.task, params=tt.params)
+
+
+def test_the_inward_tanh_gradient_equals_the_jax_one():
+    """A saturated actor: the torch actor loss with tanh_gradient="inward" has the JAX path's value and gradients,
+    and they are not the exact loss's (which vanish where the actor is saturated)."""
+    config, nets, tt, actor, critic, batch, td, kw = _saturated(seed=3)
     (a_jax, _), a_grads = jax.value_and_grad(jax_losses.actor_loss, has_aux=True)(
         nets.actor, nets.critic, nets.normalizer, batch, tanh_gradient="inward", **kw
     )
@@ -335,13 +340,7 @@ def test_the_inward_tanh_gradient_equals_the_jax_one():
 def test_the_actor_saturation_penalty_equals_the_jax_one():
     """A saturated actor (output kernel scaled up: most |z| > 2): the torch loss with the saturation penalty and its
     gradients equal the JAX path's, and the penalty is there (the loss differs from the plain mean Q)."""
-    config = CactoConfig.for_task(TASK_ID, network=NET)
-    nets = _jax_nets(config)
-    last = dict(nets.actor[-1], w=nets.actor[-1]["w"] * 300.0)
-    nets = dataclasses.replace(nets, actor=[*nets.actor[:-1], last])
-    tt, actor, critic, _ = _torch_nets(config, nets)
-    batch, td = _batch(tt, seed=2)
-    kw = dict(net=config.network, task=tt.task, params=tt.params)
+    config, nets, tt, actor, critic, batch, td, kw = _saturated(seed=2)
     (a_jax, m_jax), a_grads = jax.value_and_grad(jax_losses.actor_loss, has_aux=True)(
         nets.actor, nets.critic, nets.normalizer, batch, saturation_weight=0.5, **kw
     )
