@@ -241,9 +241,10 @@ class CactoConfig:
         ``losses.tanh_inward``: where a descent step would move a pre-activation toward 0, the critic's gradient
         passes undamped by tanh', so a saturated actor can leave a bound the critic no longer wants; elsewhere the
         exact gradient) or "exact" (the papers' loss). The loss's value, and the actor itself, are the same either
-        way. Not in the papers. Measured on the point mass (5-minute CACTO-BIC runs, one core each, seeds 0 / 1 /
-        2): final best-basin rates 0.94 / 0.96 / 0.80 with "inward", against 0.82 for seed 0 with "exact" in the
-        same session (the leaderboard's rows of both are ``benchmarks/results/runs/pointmass-paper``).
+        way. Not in the papers. Measured on the point mass (the leaderboard's 5-minute CACTO-BIC cells, one core
+        each, seeds 0 / 1 / 2): final best-basin rates 0.94 / 0.95 / 0.89 with "inward" (R >= 0.9 after 243 and
+        205 s in seeds 0 and 1), against 0.80 [0.80, 0.83] (median [quartiles]) with "exact" in the previous
+        leaderboard, and 0.82 for seed 0 with "exact" rerun beside the new cells.
       target_rate: tau of the soft target-critic update, target <- target + tau (critic - target).
       chunk: gradient steps per compiled ``lax.scan`` call; the Python loop between two calls only updates
         the progress bar and checks the time budget, so K need not be a multiple of it (speed-neutral).
