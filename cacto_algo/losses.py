@@ -110,12 +110,13 @@ def tanh_inward(z: jax.Array) -> jax.Array:
 
 
 def _tanh_inward_fwd(z):
-    return jnp.tanh(z), z
+    y = jnp.tanh(z)
+    return y, (z, y)
 
 
-def _tanh_inward_bwd(z, g):
-    slope = 1.0 - jnp.tanh(z) ** 2
-    return (jnp.where(g * z > 0, g, g * slope),)
+def _tanh_inward_bwd(residuals, g):
+    z, y = residuals
+    return (jnp.where(g * z > 0, g, g * (1.0 - y * y)),)
 
 
 tanh_inward.defvjp(_tanh_inward_fwd, _tanh_inward_bwd)
@@ -126,7 +127,7 @@ def saturation_penalty(z: jax.Array) -> jax.Array:
     return jnp.sum(jnp.maximum(jnp.abs(z) - SATURATION_Z, 0.0) ** 2, axis=-1)
 
 
-#: The actor's tanh by its backward pass (``CactoConfig.actor_tanh_gradient``).
+#: The actor's tanh by its backward pass, one per ``config.ACTOR_TANH_GRADIENTS``.
 _TANHS = {"exact": jnp.tanh, "inward": tanh_inward}
 
 

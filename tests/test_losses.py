@@ -14,7 +14,7 @@ from jax.flatten_util import ravel_pytree
 import cacto_envs
 from cacto_algo import losses, networks, update
 from cacto_algo.buffer import Batch
-from cacto_algo.config import CactoConfig, NetworkConfig
+from cacto_algo.config import ACTOR_TANH_GRADIENTS, CactoConfig, NetworkConfig
 
 DT = 0.1
 U_MAX = 2.0
@@ -284,6 +284,7 @@ def test_the_inward_tanh_gradient_moves_a_saturated_actor_by_dq_da():
     np.testing.assert_allclose(np.asarray(g_inward[-1]["b"]), np.asarray(dq_da)[keep].mean(0), rtol=1e-5)
     with pytest.raises(ValueError, match="actor_tanh_gradient"):
         CactoConfig(actor_tanh_gradient="linear")
+    assert tuple(losses._TANHS) == ACTOR_TANH_GRADIENTS, "one tanh per config value"
 
 
 def test_actor_loss_all_terminal_is_zero():

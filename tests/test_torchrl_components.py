@@ -239,8 +239,9 @@ TINY = test_train.CONFIG
 def test_collector_yields_the_targets_with_keys_shapes_and_dtypes():
     tt = TorchTask(TASK_ID)
     task = tt.task
-    actor = CactoActor(NET, task.observation_dim, task.control_dim)
-    std = CactoCritic(NET, task.observation_dim)
+    generator = torch.Generator().manual_seed(0)  # not the global RNG: the test's outcome must not hang on test order
+    actor = CactoActor(NET, task.observation_dim, task.control_dim, generator=generator)
+    std = CactoCritic(NET, task.observation_dim, generator=generator)
     collector = TrajOptCollector(
         tt, actor_module(actor), TINY, std_critic=critic_module(std, out_key="log_variance"), total_phases=2
     )

@@ -42,6 +42,7 @@ from tensordict import TensorDict, TensorDictBase, TensorDictParams
 from tensordict.nn import TensorDictModule
 from torchrl.objectives import LossModule
 
+from cacto_algo.config import ACTOR_TANH_GRADIENTS
 from cacto_algo.losses import SATURATION_Z
 from cacto_envs.adapters.torch import TorchTask
 
@@ -131,8 +132,8 @@ class CactoLoss(LossModule):
         tanh_gradient: str = "exact",
     ):
         super().__init__()
-        if tanh_gradient not in ("exact", "inward"):
-            raise ValueError(f"tanh_gradient must be 'exact' or 'inward', got {tanh_gradient!r}")
+        if tanh_gradient not in ACTOR_TANH_GRADIENTS:
+            raise ValueError(f"tanh_gradient must be one of {ACTOR_TANH_GRADIENTS}, got {tanh_gradient!r}")
         if critic_loss not in (SOBOLEV, VALUE):
             raise ValueError(f"critic_loss must be {SOBOLEV!r} or {VALUE!r}, got {critic_loss!r}")
         if not gradient_weight >= 0:
