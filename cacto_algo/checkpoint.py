@@ -74,7 +74,14 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def save(directory: str | os.PathLike, state, progress: Progress, keep: int = 2, extra: dict | None = None) -> Path:
+def save(
+    directory: str | os.PathLike,
+    state,
+    progress: Progress,
+    keep: int = 2,
+    extra: dict | None = None,
+    compress: bool = False,
+) -> Path:
     """Write ``state`` (any pytree of arrays) and ``progress`` as ``ckpt_<iteration>`` atomically.
 
     Args:
@@ -83,6 +90,8 @@ def save(directory: str | os.PathLike, state, progress: Progress, keep: int = 2,
       progress: the counters; ``progress.iteration`` names the checkpoint.
       keep: how many checkpoints to keep (the newest).
       extra: JSON-ready metadata stored in the manifest (e.g. the resolved config).
+      compress: write state.npz deflated (``np.savez_compressed``: slower, for snapshots whose emptied buffer
+        compresses to nothing); :func:`load` reads either.
 
     Returns:
       The checkpoint's path.
@@ -97,7 +106,7 @@ def save(directory: str | os.PathLike, state, progress: Progress, keep: int = 2,
         shutil.rmtree(tmp)
     tmp.mkdir()
     with open(tmp / "state.npz", "wb") as f:
-        np.savez(f, **arrays)
+        (np.savez_compressed if compress else np.savez)(f, **arrays)
         f.flush()
         os.fsync(f.fileno())
     manifest = {

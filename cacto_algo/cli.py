@@ -1,11 +1,13 @@
-"""The ``cacto`` command line: ``cacto train``, ``cacto eval``, ``cacto list``, ``cacto demo``.
+"""The ``cacto`` command line: ``cacto train``, ``cacto eval``, ``cacto snapshot``, ``cacto list``, ``cacto demo``.
 
     cacto train TASK [--algo cacto-bic] [--seed 0] [--minutes M] [--updates N] [--out DIR] [--resume]
                                     # train a CACTO-family policy; prints the evaluation table (the policy's
                                     # warm-start score next to the naive / constant-push / side-push rows),
                                     # writes metrics.jsonl, eval.json, checkpoints/ and plots/ into DIR
                                     # (default runs/<task>-<algo>-s<seed>)
+    cacto train TASK --init-from SNAPSHOT --out DIR   # continue a snapshot in a new run dir
     cacto eval RUN_DIR [--plots]    # re-evaluate a run's policy: the same table, eval.json (and the plots)
+    cacto snapshot RUN_DIR OUT      # the run without its replay buffer (compact: to commit or carry)
     cacto list                      # the registered tasks and their sizes
     cacto demo [--out out/demo]     # roll out every task, print costs, save a picture; then iLQR from the
                                     # naive warm start on CactoPointMass-v0's Hard Region grid (the TO baseline)
@@ -227,11 +229,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
         if out.exists() and not out.is_dir():
             raise CliError(f"--out {out} is a file, not a directory")
         has_run = bool(checkpoint.list_checkpoints(out / "checkpoints"))
+        if args.init_from is not None:
+            from cacto_algo import snapshot
+
+            if has_run or args.resume:
+                raise CliError(
+                    "--init-from starts a new run dir from a snapshot: it takes no --resume or existing --out"
+                )
+            snapshot.restore(args.init_from, out)
+            has_run = args.resume = True
         if has_run and not args.resume:
             raise CliError(f"{out} already holds a run: pass --resume to continue it, or choose another --out")
         config, seed = _train_config(args, task, out, resuming=has_run)
     limit = f"{config.total_updates} updates" + (f" or {config.max_minutes:g} min" if config.max_minutes else "")
-    verb = "resuming" if has_run else "training"
+    verb = f"continuing {args.init_from} as" if args.init_from else "resuming" if has_run else "training"
     print(
         f"cacto: {verb} {config.algo} on {task.id}, seed {seed}, into {out} ({limit}; the first iteration also "
         f"compiles)",
@@ -253,6 +264,20 @@ def _cmd_train(args: argparse.Namespace) -> int:
     plot_paths = [] if args.no_plots else plots.write_run_plots(result, policy_solution=policy_solution)
     print_table(result, rows, kind)
     _report_files(out, plot_paths)
+    return 0
+
+
+def _cmd_snapshot(args: argparse.Namespace) -> int:
+    from cacto_algo import snapshot
+
+    with _user_errors():
+        out = snapshot.write(args.run_dir, args.out)
+    size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
+    meta = json.loads((out / snapshot.MANIFEST).read_text())
+    print(
+        f"cacto: snapshot of {args.run_dir} at iteration {meta['progress']['iteration']} "
+        f"({meta['progress']['updates']} updates) in {out}: {size / 1e6:.2f} MB; dropped {meta['dropped']}"
+    )
     return 0
 
 
@@ -312,6 +337,12 @@ def build_parser() -> argparse.ArgumentParser:
         help="continue the run in --out from its last checkpoint (a fresh run if there is none); only the "
         "budget flags may change; --updates alone lifts the old --minutes",
     )
+    train.add_argument(
+        "--init-from",
+        metavar="SNAPSHOT",
+        help="continue a snapshot (`cacto snapshot`): copy it into --out (which must hold no run) and resume it "
+        "there; only the budget flags may change",
+    )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--no-plots", action="store_true", help="do not write plots/")
     tuning = train.add_argument_group("config overrides (default: the task's row of cacto_algo.algo_defaults)")
@@ -333,6 +364,17 @@ def build_parser() -> argparse.ArgumentParser:
     ev.add_argument("run_dir", help="a directory written by `cacto train`")
     ev.add_argument("--plots", action="store_true", help="also write the plots into RUN_DIR/plots/")
     ev.set_defaults(func=_cmd_eval)
+
+    snap = sub.add_parser(
+        "snapshot",
+        help="write a run's compact snapshot (no replay buffer) to commit or carry",
+        description="Write RUN_DIR's newest good checkpoint with its replay buffer emptied (networks, optimizer "
+        "states, RNG key, counters, config, metrics) into OUT, compressed; `cacto train TASK --init-from OUT "
+        "--out NEW` continues it (cacto_algo.snapshot).",
+    )
+    snap.add_argument("run_dir", help="a directory written by `cacto train`")
+    snap.add_argument("out", help="the snapshot directory (absent or empty)")
+    snap.set_defaults(func=_cmd_snapshot)
 
     sub.add_parser("list", help="list the registered tasks").set_defaults(func=_cmd_list)
     demo = sub.add_parser("demo", help="roll out every task and save a picture")

@@ -145,6 +145,52 @@ def test_resume_extends_the_budget(tiny_run, capsys):
     assert [r["iteration"] for r in result.metrics] == [0, 1, 2]
 
 
+def _files(directory) -> dict:
+    return {str(p.relative_to(directory)): p.read_bytes() for p in sorted(directory.rglob("*")) if p.is_file()}
+
+
+def test_snapshot_keeps_the_learned_state_without_the_buffer_and_continues(tiny_run, tmp_path, capsys):
+    out, _, _ = tiny_run
+    run = training.load_run(out)
+    assert int(run.state.buffer.size) > 0
+    snap = tmp_path / "snap"
+    capsys.readouterr()
+    assert cli.main(["snapshot", str(out), str(snap)]) == 0
+    assert "MB" in capsys.readouterr().out
+    kept = training.load_run(snap)
+    # the networks, optimizer states, key and counters bit for bit; the buffer's shapes with no sample in it
+    same = jax.tree_util.tree_map(lambda a, b: bool(np.array_equal(a, b)), run.state.nets, kept.state.nets)
+    assert all(jax.tree_util.tree_leaves(same))
+    assert np.array_equal(jax.random.key_data(run.state.key), jax.random.key_data(kept.state.key))
+    assert kept.progress == run.progress and kept.metrics == run.metrics
+    assert int(kept.state.buffer.size) == 0 and kept.state.buffer.capacity == run.state.buffer.capacity
+    assert not np.any(np.asarray(kept.state.buffer.data.x))
+    (ckpt,) = checkpoint.list_checkpoints(snap / "checkpoints")
+    (full,) = checkpoint.list_checkpoints(out / "checkpoints")[-1:]
+    buffer_bytes = sum(np.asarray(a).nbytes for a in jax.tree_util.tree_leaves(run.state.buffer))
+    saved = (full / "state.npz").stat().st_size - (ckpt / "state.npz").stat().st_size
+    assert saved > 0.9 * buffer_bytes
+    # a snapshot goes to an empty directory only, and --init-from needs a snapshot and a fresh --out
+    assert cli.main(["snapshot", str(out), str(snap)]) == 2
+    assert "not an empty directory" in _error_line(capsys)
+    assert cli.main(["train", FAST_TASK, "--init-from", str(out), "--out", str(tmp_path / "x")]) == 2
+    assert "not a snapshot" in _error_line(capsys)
+    assert cli.main(["train", FAST_TASK, "--init-from", str(snap), "--out", str(out)]) == 2
+    assert "--init-from" in _error_line(capsys)
+    # continuing: a new run dir that goes on from the snapshot's counters; the snapshot is not written to
+    before = _files(snap)
+    more = tmp_path / "more"
+    budget = ["--updates", str(run.progress.updates + 10), "--no-progress", "--no-plots"]
+    assert cli.main(["train", FAST_TASK, "--init-from", str(snap), "--out", str(more), *budget]) == 0
+    assert "continuing" in capsys.readouterr().out
+    cont = training.load_run(more)
+    assert cont.progress.updates == run.progress.updates + 10
+    assert cont.progress.iteration == run.progress.iteration + 1
+    assert [r["iteration"] for r in cont.metrics] == list(range(run.progress.iteration + 1))
+    assert int(cont.state.buffer.size) > 0  # refilled by the continuation's TO phase
+    assert _files(snap) == before
+
+
 # ---- the plots (on a synthetic run of a navigation task: no training needed) -------------------------------------
 
 
