@@ -123,6 +123,22 @@ def test_observation_and_action_hooks_match_jax(task_id):
     np.testing.assert_allclose(a.grad.numpy(), ga_ref, rtol=1e-5, atol=1e-6)
     with pytest.raises(ValueError, match=r"\[B, " + str(task.control_dim) + r"\]"):
         tt.action_to_control(torch.zeros(B, task.control_dim + 1))
+    # action_step: the running cost and the next observation in one call, as the hooks above compose them
+    wl = torch.linspace(0.5, 1.5, B)
+    grads = []
+    for fused in (True, False):
+        x, a = torch.tensor(x_np, requires_grad=True), torch.tensor(a_np, requires_grad=True)
+        if fused:
+            cost, obs_next = tt.action_step(x, a)
+        else:
+            u = tt.action_to_control(a)
+            cost, obs_next = tt.running_cost(x, u), tt.observation(tt.dynamics(x, u))
+        ((wl * cost).sum() + (obs_next * torch.from_numpy(w)).sum()).backward()
+        grads.append((cost.detach(), obs_next.detach(), x.grad, a.grad))
+    for got, want in zip(*grads):
+        torch.testing.assert_close(got, want, rtol=1e-5, atol=1e-5 * (1.0 + float(want.abs().max())))
+    with pytest.raises(ValueError, match="action"):
+        tt.action_step(torch.zeros(B, task.state_dim), torch.zeros(B + 1, task.control_dim))
 
 
 @pytest.mark.parametrize("task_id", ["CactoPointMass-v0", THIRD_PARTY_ID])

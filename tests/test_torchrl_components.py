@@ -120,6 +120,31 @@ def test_networks_equal_the_jax_networks_on_the_same_weights(activation):
     np.testing.assert_array_equal(np.asarray(actor.jax_normalizer().half_range), np.asarray(nets.normalizer.half_range))
 
 
+@pytest.mark.parametrize("activation", ["siren", "relu"])
+def test_the_critics_value_and_gradient_equal_autograds_to_second_order(activation):
+    """CactoCritic.value_and_gradient (closed form for the SIREN) gives V and dV/dobs, and the gradients of a loss
+    of both with respect to the weights, as torch.autograd.grad(create_graph=True) does."""
+    config = CactoConfig.for_task(TASK_ID, network=dataclasses.replace(NET, critic_activation=activation))
+    nets = _jax_nets(config)
+    tt, _, critic, _ = _torch_nets(config, nets)
+    _, td = _batch(tt)
+    obs = td["observation"]
+    v, g = critic.value_and_gradient(obs)
+    o = obs.detach().requires_grad_(True)
+    v_ref = critic(o)
+    (g_ref,) = torch.autograd.grad(v_ref.sum(), o, create_graph=True)
+    torch.testing.assert_close(v, v_ref, rtol=1e-5, atol=1e-5)
+    torch.testing.assert_close(g, g_ref, rtol=1e-4, atol=1e-4)
+    weights = list(critic.parameters())
+    mix = torch.linspace(-1.0, 1.0, obs.shape[-1])
+    mine = torch.autograd.grad((v.square() + (g * mix).sum(-1, keepdim=True).square()).mean(), weights)
+    ref = torch.autograd.grad((v_ref.square() + (g_ref * mix).sum(-1, keepdim=True).square()).mean(), weights)
+    for a, b in zip(mine, ref):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-5 * float(b.abs().max()))
+    with pytest.raises(ValueError, match="value_and_gradient"):
+        critic.value_and_gradient(obs[None])
+
+
 def test_initializations_follow_the_reference_bounds():
     config = CactoConfig.for_task(TASK_ID)  # the reference widths: critic 64, 64, 128, 128; actor 256, 256
     g = torch.Generator().manual_seed(0)
@@ -171,12 +196,15 @@ def test_cacto_loss_and_gradients_equal_the_jax_losses(critic_loss):
         np.testing.assert_allclose(float(metrics["gradient_error"]), float(c_metrics["gradient_error"]), rtol=1e-4)
     c_torch.backward()
     _assert_grads_equal(critic, c_grads, what="critic")
-    critic.zero_grad()
+    critic_weights = list(loss.value_network_params.values(True, True))  # the loss's own (functional) copies
+    assert any(w.grad is not None for w in critic_weights)
+    for w in critic_weights:
+        w.grad = None
     a_torch, _ = loss.loss_actor(td)
     np.testing.assert_allclose(float(a_torch.detach()), float(a_jax), rtol=1e-4)
     a_torch.backward()
     _assert_grads_equal(actor, a_grads, what="actor")
-    assert all(p.grad is None or float(p.grad.abs().max()) == 0.0 for p in critic.parameters())  # critic detached
+    assert all(w.grad is None for w in critic_weights)  # the critic is a constant of the actor loss
     out = loss(td)
     assert set(out.keys()) == {"loss_critic", "loss_actor", "value_error", "gradient_error"}
 

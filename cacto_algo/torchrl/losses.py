@@ -24,6 +24,8 @@ samples) holds, per sample (default key names, all float32 unless said):
 Critic: y = Vbar + (1 - done) V'(bootstrap observation) (no gradient); value loss mean (y - V)^2, Sobolev loss
 plus ``gradient_weight`` * mean |logsym(Vbar_x) - logsym(S_x dV/dx)|^2 with dV/dx = J^T dV/dobs (J the
 observation Jacobian: torch differentiates it again with no call back into JAX), S_x dropping the time entry.
+dV/dobs comes from the critic module's ``value_and_gradient`` where it has one (``CactoCritic``: in closed form
+for the SIREN), else from ``torch.autograd.grad(..., create_graph=True)``.
 Actor: mean over non-terminal samples of Q = l(x, u) + V(observation(f(x, u))), u = action_to_control(mu(obs)),
 through the task's own f and l (``cacto_envs.adapters.torch.TorchTask``), with the critic's weights detached.
 Std-critic: mean [s + e^2 exp(-s)], e = y - V(observation) with no gradient into the critic or y.
@@ -176,6 +178,17 @@ class CactoLoss(LossModule):
             out = self.value_network(td)
         return out.get(k.value).squeeze(-1)
 
+    def _value_fixed_weights(self, obs: torch.Tensor) -> torch.Tensor:
+        """V(obs) [S] with the critic's current weights as constants: the gradient flows to ``obs`` only.
+
+        (``TensorDictParams.detach().to_module`` would not do: it puts the tensors back as Parameters that require
+        grad, and the backward pass computed every critic weight's gradient for nothing.)
+        """
+        k = self.tensor_keys
+        weights = {name: w.detach() for name, w in self.value_network_params.flatten_keys(".").items()}
+        td = TensorDict({self.value_network.in_keys[0]: obs}, batch_size=obs.shape[:1])
+        return torch.func.functional_call(self.value_network, weights, (td,)).get(k.value).squeeze(-1)
+
     def td_target(self, tensordict: TensorDictBase) -> torch.Tensor:
         """y = Vbar + (1 - done) V'(bootstrap observation), [S], without gradient."""
         k = self.tensor_keys
@@ -189,11 +202,20 @@ class CactoLoss(LossModule):
         k = self.tensor_keys
         _check_batch(tensordict, self.in_keys, "CactoLoss")
         y = self.td_target(tensordict)
-        obs = tensordict.get(k.observation).detach().requires_grad_(True)
-        v = self._value(self.value_network_params, obs)
+        obs = tensordict.get(k.observation).detach()
+        closed_form = getattr(self.value_network.module, "value_and_gradient", None)
+        if self.critic_loss_type == SOBOLEV and closed_form is not None:
+            with self.value_network_params.to_module(self.value_network):
+                v, dv_dobs = closed_form(obs)  # CactoCritic: the input gradient as part of the graph
+            v = v.squeeze(-1)
+        elif self.critic_loss_type == SOBOLEV:
+            obs = obs.requires_grad_(True)
+            v = self._value(self.value_network_params, obs)
+            (dv_dobs,) = torch.autograd.grad(v.sum(), obs, create_graph=True)
+        else:
+            v = self._value(self.value_network_params, obs)
         value_error = torch.mean((y - v) ** 2)
         if self.critic_loss_type == SOBOLEV:
-            (dv_dobs,) = torch.autograd.grad(v.sum(), obs, create_graph=True)
             dv_dx = torch.einsum("son,so->sn", tensordict.get(k.observation_jacobian), dv_dobs)
             diff = logsym(tensordict.get(k.value_gradient)[:, :-1]) - logsym(dv_dx[:, :-1])
             gradient_error = torch.mean(torch.sum(diff**2, dim=-1))
@@ -215,10 +237,8 @@ class CactoLoss(LossModule):
                 action = _TanhInward.apply(z) if self.tanh_gradient == "inward" else torch.tanh(z)
             else:
                 action = self.actor_network(td).get(k.action)
-        tt = self.task
-        u = tt.action_to_control(action)
-        x_next = tt.dynamics(x, u)
-        q = tt.running_cost(x, u) + self._value(self.value_network_params.detach(), tt.observation(x_next))
+        cost, obs_next = self.task.action_step(x, action)  # l(x, u), observation(f(x, u)): one JAX call
+        q = cost + self._value_fixed_weights(obs_next)
         weight = (~tensordict.get(k.terminal).reshape(-1)).to(q.dtype)
         total = torch.clamp(torch.sum(weight), min=1.0)
         loss = torch.sum(weight * q) / total

@@ -31,6 +31,25 @@ from torch import nn
 from cacto_algo.config import NetworkConfig
 
 
+class _SinCos(torch.autograd.Function):
+    """(sin z, cos z), whose backward reuses both (no sine or cosine is recomputed): dz = g_s cos z - g_c sin z."""
+
+    @staticmethod
+    def forward(ctx, z):
+        s, c = torch.sin(z), torch.cos(z)
+        ctx.save_for_backward(s, c)
+        return s, c
+
+    @staticmethod
+    def backward(ctx, g_s, g_c):
+        s, c = ctx.saved_tensors
+        if g_c is None:
+            return g_s * c
+        if g_s is None:
+            return -g_c * s
+        return torch.addcmul(g_s * c, g_c, s, value=-1.0)
+
+
 def _normalizer_buffers(module: nn.Module, obs_dim: int, normalizer) -> None:
     center = torch.zeros(obs_dim) if normalizer is None else torch.from_numpy(np.array(normalizer.center))
     half = torch.ones(obs_dim) if normalizer is None else torch.from_numpy(np.array(normalizer.half_range))
@@ -137,11 +156,46 @@ class CactoCritic(_Normalized):
             return torch.sin(z if self.omega0 == 1.0 else self.omega0 * z)
         return torch.relu(z) if self.activation == "relu" else nn.functional.elu(z)
 
+    def _siren_preactivation(self, lin: nn.Linear, h: torch.Tensor) -> torch.Tensor:
+        """omega_0 (W h + b) in one BLAS call where h is a matrix."""
+        if h.ndim == 2:
+            return torch.addmm(lin.bias, h, lin.weight.t(), beta=self.omega0, alpha=self.omega0)
+        return self.omega0 * lin(h)
+
     def forward(self, observation: torch.Tensor) -> torch.Tensor:
         h = self.normalize(observation)
         for lin in self.layers[:-1]:
-            h = self._act(lin(h))
+            h = torch.sin(self._siren_preactivation(lin, h)) if self.activation == "siren" else self._act(lin(h))
         return self.layers[-1](h)
+
+    def value_and_gradient(self, observation: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(V(obs) [B, 1], dV/dobs [B, obs_dim]) for observations [B, obs_dim], both differentiable.
+
+        The Sobolev loss needs the input gradient as part of its graph. For the SIREN it is computed here in
+        closed form beside the forward pass (with c_l = cos(omega_0 (W_l h + b_l)), dV/dh_{l-1} = omega_0 W_l^T
+        (c_l * dV/dh_l)), so that the loss's backward is a first-order one through plain matmuls and the sines
+        and cosines of :class:`_SinCos`, which is several milliseconds cheaper per step on a CPU than
+        ``torch.autograd.grad(..., create_graph=True)`` (the value of the latter, which the ReLU and ELU critics
+        use, and which tests/test_torchrl_components.py checks this against).
+        """
+        if observation.ndim != 2:
+            raise ValueError(f"value_and_gradient: expected observations [B, {self.obs_dim}], got {observation.shape}")
+        if self.activation != "siren":
+            obs = observation if observation.requires_grad else observation.detach().requires_grad_(True)
+            v = self(obs)
+            (grad,) = torch.autograd.grad(v.sum(), obs, create_graph=True)
+            return v, grad
+        h, cosines = self.normalize(observation), []
+        for lin in self.layers[:-1]:
+            h, c = _SinCos.apply(self._siren_preactivation(lin, h))
+            cosines.append(c)
+        out = self.layers[-1]
+        v = torch.addmm(out.bias, h, out.weight.t())
+        g = cosines[-1] * out.weight  # [B, w_L]: dV/dz_L / omega_0
+        for lin, c in zip(reversed(self.layers[1:-1]), reversed(cosines[:-1])):
+            g = c * torch.mm(g, lin.weight)
+        g = torch.mm(g, self.layers[0].weight)
+        return v, g * (self.omega0 ** len(cosines) / self.half_range)
 
 
 class CactoActor(_Normalized):

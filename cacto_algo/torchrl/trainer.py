@@ -113,12 +113,19 @@ def build(task_id: str, config: CactoConfig, seed: int, device: str = "cpu") -> 
             std_loss.std_network_params.values(True, True),
             lr=config.std_critic_lr,
             weight_decay=config.std_critic_weight_decay,
+            fused=True,
         )
     critic_opt = torch.optim.AdamW(
-        loss.value_network_params.values(True, True), lr=config.critic_lr, weight_decay=config.critic_weight_decay
+        loss.value_network_params.values(True, True),
+        lr=config.critic_lr,
+        weight_decay=config.critic_weight_decay,
+        fused=True,
     )
     actor_opt = torch.optim.AdamW(
-        loss.actor_network_params.values(True, True), lr=config.actor_lr, weight_decay=config.actor_weight_decay
+        loss.actor_network_params.values(True, True),
+        lr=config.actor_lr,
+        weight_decay=config.actor_weight_decay,
+        fused=True,
     )
     buffer = ReplayBuffer(
         storage=LazyTensorStorage(config.buffer_size, device=device),

@@ -14,6 +14,7 @@ API::
     l_T = tt.terminal_cost(x)               # [B]
     obs = tt.observation(x)                 # [B, obs_dim]   (and tt.observation_jacobian(x): [B, obs_dim, n])
     u = tt.action_to_control(a)             # Gymnasium actions [B, m] in [-1, 1] -> physical controls
+    l, obs_next = tt.action_step(x, a)      # running_cost(x, u) and observation(dynamics(x, u)) in one call
     (l.sum() + l_T.sum()).backward()        # x.grad, u.grad from jax.vjp
 
 Inputs are 2-D torch tensors, float32 or float64 (both arguments of one call the same dtype and device), physical
@@ -118,7 +119,15 @@ def _task_hooks(task: Task) -> dict[str, _Hook]:
         "observation": _batched(task.observation),
         "observation_jacobian": _batched(lambda x, params: jax.jacfwd(task.observation)(x, params)),
         "action_to_control": _batched(lambda a, params: functional.action_to_control(task, params, a)),
+        "action_step": _batched(lambda x, a, params: _action_step(task, x, a, params)),
     }
+
+
+def _action_step(task: Task, x: jax.Array, action: jax.Array, params: Params) -> jax.Array:
+    """[l(x, u), observation(f(x, u))] with u = action_to_control(action): one model step of an actor's loss."""
+    u = functional.action_to_control(task, params, action)
+    cost = task.running_cost(x, u, params)
+    return jnp.concatenate([jnp.reshape(cost, (1,)), task.observation(task.dynamics(x, u, params), params)])
 
 
 def _cast_floats(params: Params, dtype: Any) -> Params:
@@ -250,6 +259,7 @@ class TorchTask:
             "observation": (obs_dim,),
             "observation_jacobian": (obs_dim, task.state_dim),
             "action_to_control": (task.control_dim,),
+            "action_step": (1 + obs_dim,),
         }
         self._converted: dict[tuple[torch.dtype, jax.Device], Params] = {}
 
@@ -336,6 +346,23 @@ class TorchTask:
           u [B, m], differentiable with respect to ``action`` (zero gradient where the action was clipped).
         """
         return self._apply("action_to_control", action=(action, self.task.control_dim))
+
+    def action_step(self, x: torch.Tensor, action: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """One model step from a Gymnasium action, in one JAX call: u = action_to_control(action), then
+        (l(x, u), observation(f(x, u))).
+
+        The same values and gradients as ``running_cost(x, u)`` and ``observation(dynamics(x, u))`` called one by
+        one, for one DLPack round trip and one VJP instead of four (what an actor loss through the model needs).
+
+        Args:
+          x: states [B, n], float32 or float64.
+          action: actions [B, m] in [-1, 1] (clipped), the same dtype and device as ``x``.
+
+        Returns:
+          (l [B], obs_next [B, obs_dim]), differentiable with respect to ``x`` and ``action``.
+        """
+        out = self._apply("action_step", x=(x, self.task.state_dim), action=(action, self.task.control_dim))
+        return out[:, 0], out[:, 1:]
 
     # ---- plumbing --------------------------------------------------------------------------------------
     def _apply(self, hook: str, **named: tuple[torch.Tensor, int]) -> torch.Tensor:
