@@ -16,9 +16,9 @@ so a CACTO cell trains a little less than its nominal budget (the rows report tr
 
 Cells are stored in ``benchmarks/results/runs/<suite>/<cell>.json`` (atomically: a temporary file, then a
 rename) with provenance (git commit and dirty flag, package versions, device, load) and the resolved config or
-hyperparameters. A stored cell is never run again; a killed cell left nothing in the results and restarts
-cleanly (its scratch directory under ``out/run/`` is wiped first; a CACTO cell resumes from its checkpoints, which
-is the same run bit for bit). Cells run in fresh subprocesses; a cell whose budget names ``cores`` is pinned to
+hyperparameters. A stored cell is never run again (delete its JSON to rerun it); a killed cell left nothing in
+the results and restarts cleanly (its scratch directory under ``out/run/`` is wiped first; a CACTO cell resumes
+from its checkpoints, which is the same run bit for bit). A finished cell's scratch directory is removed. Cells run in fresh subprocesses; a cell whose budget names ``cores`` is pinned to
 that many cores of its own (CPU affinity), as many cells at once as the cores allow, so a wall-time budget buys the
 same compute in every cell (``--workers`` may lower that; cells without a core budget run one per 2 cores,
 unpinned), or as Ray tasks on a cluster when ``--ray-address`` is given (each reserving its core budget;
@@ -203,8 +203,9 @@ def _run_baseline(cell: Cell, task, params, evalset, work: Path) -> tuple[list, 
     return rows, baseline.hyperparameters(cell.task)
 
 
-def run_cell(cell: Cell, work_root: Path = WORK) -> dict:
-    """Run one cell in this process and return its result (nothing is written to the results)."""
+def run_cell(cell: Cell, work_root: Path | None = None) -> dict:
+    """Run one cell in this process and return its result (nothing is written to the results); its scratch
+    directory is ``work_root`` (default ``WORK``, read at the call) / suite / cell."""
     import cacto_envs
     from cacto_algo import training
     from cacto_algo.provenance import provenance
@@ -212,7 +213,7 @@ def run_cell(cell: Cell, work_root: Path = WORK) -> dict:
     task = cacto_envs.make_task(cell.task)
     params = task.default_params()
     evalset = training.evaluation_set(task, params)
-    work = work_root / cell.suite / cell.name
+    work = (WORK if work_root is None else work_root) / cell.suite / cell.name
     if cell.kind != "cacto" and work.exists():  # a killed baseline restarts from scratch
         shutil.rmtree(work)
     work.mkdir(parents=True, exist_ok=True)
@@ -223,6 +224,9 @@ def run_cell(cell: Cell, work_root: Path = WORK) -> dict:
         curve, config = _run_cacto(cell, task, params, evalset, work)
     else:
         curve, config = _run_baseline(cell, task, params, evalset, work)
+    # The cell is done: its scratch directory goes, so that deleting the cell's JSON reruns it from scratch. (Kept,
+    # a finished CACTO run would be "resumed" at its spent budget and its old result stored as new.)
+    shutil.rmtree(work, ignore_errors=True)
     return {
         "cell": cell.name,
         "suite": cell.suite,

@@ -9,7 +9,7 @@ one checkpoint holds the run's newest good checkpoint with the replay buffer emp
 target critic, actor, std-critic), their optimizer states, the input scale, the RNG key and the counters
 (iteration, updates, TO problems, wall time) are kept bit for bit; the buffer keeps its capacity and shapes but
 holds no sample (size 0, zeros), and the file is compressed, so it costs only what the networks do (e.g. about
-1.8 MB for the AlienGO planner against about 40 MB for its full checkpoint). ``snapshot.json`` says where it
+1.7 MB for the AlienGO planner against 20 MB for its full checkpoint). ``snapshot.json`` says where it
 came from and what was dropped.
 
 Continuing (:func:`restore`, ``cacto train --init-from``) copies the snapshot into a new run directory and

@@ -57,6 +57,8 @@ def _check_suite_run(tmp_path, monkeypatch, suite, algorithms):
     assert len(steps) == 2 and steps == sorted(steps) and sb3["curve"][-1]["final"]
     walls = [r["wall_seconds"] for r in sb3["curve"]]
     assert walls == sorted(walls)
+    # a finished cell leaves no scratch directory (else deleting its JSON would "resume" the finished run)
+    assert (tmp_path / "work").is_dir() and not list((tmp_path / "work").glob("*/*"))
     # resumed: nothing runs again
     monkeypatch.setattr(run, "run_cell", lambda *a, **k: pytest.fail("a finished cell ran again"))
     again = run.main(suite, results=results, in_process=True)
