@@ -18,12 +18,12 @@ Cells are stored in ``benchmarks/results/runs/<suite>/<cell>.json`` (atomically:
 rename) with provenance (git commit and dirty flag, package versions, device, load) and the resolved config or
 hyperparameters. A stored cell is never run again (delete its JSON to rerun it); a killed cell left nothing in
 the results and restarts cleanly (its scratch directory under ``out/run/`` is wiped first; a CACTO cell resumes
-from its checkpoints, which is the same run bit for bit). A finished cell's scratch directory is removed. Cells run in fresh subprocesses; a cell whose budget names ``cores`` is pinned to
-that many cores of its own (CPU affinity), as many cells at once as the cores allow, so a wall-time budget buys the
-same compute in every cell (``--workers`` may lower that; cells without a core budget run one per 2 cores,
-unpinned), or as Ray tasks on a cluster when ``--ray-address`` is given (each reserving its core budget;
-``pip install "cacto[ray]"``; the checkout is shipped as the working directory, results come back to this
-machine). Each cell prints a progress line at each checkpoint.
+from its checkpoints, which is the same run bit for bit). A finished cell's scratch directory is removed.
+Cells run in fresh subprocesses; a cell whose budget names ``cores`` is pinned to that many cores of its own (CPU
+affinity), as many cells at once as the cores allow, so a wall-time budget buys the same compute in every cell
+(``--workers`` may lower that; cells without a core budget run one per 2 cores, unpinned), or as Ray tasks on a cluster
+when ``--ray-address`` is given (each reserving its core budget; ``pip install "cacto[ray]"``; the checkout is shipped
+as the working directory, results come back to this machine). Each cell prints a progress line at each checkpoint.
 """
 
 from __future__ import annotations

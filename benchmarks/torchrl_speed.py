@@ -4,9 +4,11 @@
 
 Both paths train on the same replay data (the targets of one naive TO phase of ``to_problems`` problems, from the
 TorchRL collector) with the task's CACTO-BIC config (batch, widths, Sobolev loss). One update = a critic step, an
-actor step, a target update; the std-critic step is timed apart. The JAX path runs its compiled ``lax.scan`` of
-``--jax-steps`` updates (compilation excluded: one warm-up call first); the torch path a Python loop of
-``--torch-steps`` updates after 5 warm-up updates. Each is timed ``--repeats`` times; the minimum is reported.
+actor step, a target update; the std-critic step is timed apart (the TorchRL one on the rows of
+``trainer.std_rows``, as its training loop does: their TD errors, computed once per std phase, are timed apart). The
+JAX path runs its compiled ``lax.scan`` of ``--jax-steps`` updates (compilation excluded: one warm-up call first);
+the torch path a Python loop of ``--torch-steps`` updates after 5 warm-up updates. Each is timed ``--repeats``
+times; the minimum is reported.
 Writes ``benchmarks/results/torchrl_speed_cpu.json`` (with the cores the process may use and torch's threads).
 """
 
@@ -75,11 +77,14 @@ def main(task_id: str, jax_steps: int, torch_steps: int, repeats: int, out: Path
     jax_update = _best(lambda: jax_run(update.run_updates, jax_steps), repeats) / jax_steps
     jax_std = _best(lambda: jax_run(update.run_std_updates, jax_steps), repeats) / jax_steps
 
+    generator = torch.Generator().manual_seed(0)
+    rows = trainer.std_rows(c, generator)
     for _ in range(5):
         trainer.gradient_step(c)
-        trainer.std_step(c)
+        trainer.std_step(c, rows)
     torch_update = _best(lambda: [trainer.gradient_step(c) for _ in range(torch_steps)], repeats) / torch_steps
-    torch_std = _best(lambda: [trainer.std_step(c) for _ in range(torch_steps)], repeats) / torch_steps
+    torch_std = _best(lambda: [trainer.std_step(c, rows) for _ in range(torch_steps)], repeats) / torch_steps
+    std_rows_seconds = _best(lambda: trainer.std_rows(c, generator), repeats)
     result = {
         "task": task_id,
         "config": {"batch_size": config.batch_size, "network": config.to_dict()["network"], "critic_loss": "sobolev"},
@@ -91,6 +96,7 @@ def main(task_id: str, jax_steps: int, torch_steps: int, repeats: int, out: Path
         "seconds_per_std_update": {"jax": jax_std, "torchrl": torch_std},
         "ratio_update_torchrl_over_jax": torch_update / jax_update,
         "ratio_std_torchrl_over_jax": torch_std / jax_std,
+        "torchrl_std_rows_seconds": std_rows_seconds,
         "torch_threads": torch.get_num_threads(),
         "cores": len(cells.available_cores()),
         "provenance": provenance(),
@@ -100,7 +106,8 @@ def main(task_id: str, jax_steps: int, torch_steps: int, repeats: int, out: Path
         f"{task_id}, batch {config.batch_size}, {len(cells.available_cores())} core(s): per update JAX "
         f"{1e3 * jax_update:.2f} ms, TorchRL {1e3 * torch_update:.2f} ms ({torch_update / jax_update:.2f}x); "
         f"std-critic step JAX {1e3 * jax_std:.2f} ms, TorchRL {1e3 * torch_std:.2f} ms "
-        f"({torch_std / jax_std:.2f}x) -> {out}"
+        f"({torch_std / jax_std:.2f}x; plus {1e3 * std_rows_seconds:.0f} ms once per phase for the rows' TD errors) "
+        f"-> {out}"
     )
     return result
 

@@ -226,6 +226,15 @@ def test_std_critic_loss_equals_the_jax_loss_and_leaves_the_critic_alone():
     out["loss_std"].backward()
     _assert_grads_equal(std, s_grads, what="std-critic")
     assert all(p.grad is None for p in critic.parameters())
+    # the TD errors computed once (in chunks, as the std phase does) give the same loss on their rows
+    errors = std_loss.td_errors(td, chunk=7)
+    assert errors.shape == (td.batch_size[0],) and not errors.requires_grad
+    rows = TensorDict({"observation": td["observation"], "td_error": errors[:, None]}, batch_size=td.batch_size)
+    pre = std_loss(rows)
+    np.testing.assert_allclose(float(pre["loss_std"].detach()), float(s_jax), rtol=1e-4)
+    np.testing.assert_allclose(float(pre["td_error_sq"]), float(m_jax["td_error_sq"]), rtol=1e-4)
+    with pytest.raises(KeyError, match="bootstrap_observation"):
+        std_loss.td_errors(TensorDict({"observation": td["observation"]}, batch_size=td.batch_size))
 
 
 def test_set_keys_and_soft_update():

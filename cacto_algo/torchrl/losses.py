@@ -260,6 +260,11 @@ class StdCriticLoss(LossModule):
     Args:
       std_network: observation -> log-variance s (e.g. ``critic_module(CactoCritic(...), out_key="log_variance")``).
       cacto_loss: the CactoLoss whose critic and target critic define the TD error (both held fixed here).
+
+    A batch that holds the TD errors already (key ``td_error``, [S] or [S, 1]: :meth:`td_errors` of the same
+    critics) is trained on them as they are; else they are computed from the batch's CactoLoss keys. The std-critic
+    phase holds the critics fixed, so the training loop computes every buffer row's error once per phase and
+    samples (observation, td_error) rows from then on (``cacto_algo.torchrl.trainer.std_phase``).
     """
 
     @dataclasses.dataclass
@@ -268,6 +273,7 @@ class StdCriticLoss(LossModule):
 
         observation: str = "observation"
         log_variance: str = "log_variance"
+        td_error: str = "td_error"
         priority_weight: str = "priority_weight"
 
     default_keys = _AcceptedKeys
@@ -290,12 +296,29 @@ class StdCriticLoss(LossModule):
     def in_keys(self) -> list:
         return [self.tensor_keys.observation, *self.cacto_loss.in_keys]
 
+    def td_errors(self, tensordict: TensorDictBase, chunk: int = 8192) -> torch.Tensor:
+        """e = y - V(observation) [S] of every row (no gradient), in chunks of ``chunk`` rows."""
+        critic = self.cacto_loss
+        k = critic.tensor_keys
+        needed = [self.tensor_keys.observation, k.cost_to_go, k.bootstrap_observation, k.done]
+        _check_batch(tensordict, needed, "StdCriticLoss.td_errors")
+        out = []
+        with torch.no_grad():
+            for start in range(0, tensordict.batch_size[0], chunk):
+                part = tensordict[start : start + chunk]
+                obs = part.get(self.tensor_keys.observation)
+                out.append(critic.td_target(part) - critic._value(critic.value_network_params, obs))
+        return torch.cat(out) if out else torch.zeros(0)
+
     def forward(self, tensordict: TensorDictBase) -> TensorDict:
         """{"loss_std", "std_log_variance", "td_error_sq"}: the NLL and the batch means of s and e^2."""
         critic = self.cacto_loss
         obs = tensordict.get(self.tensor_keys.observation).detach()
-        with torch.no_grad():
-            error = critic.td_target(tensordict) - critic._value(critic.value_network_params, obs)
+        if self.tensor_keys.td_error in tensordict.keys():
+            error = tensordict.get(self.tensor_keys.td_error).detach().reshape(-1)
+        else:
+            with torch.no_grad():
+                error = critic.td_target(tensordict) - critic._value(critic.value_network_params, obs)
         td = TensorDict({self.std_network.in_keys[0]: obs}, batch_size=obs.shape[:1])
         with self.std_network_params.to_module(self.std_network):
             s = self.std_network(td).get(self.tensor_keys.log_variance).squeeze(-1)

@@ -14,7 +14,8 @@ algorithm ``cacto-bic-torchrl``):
   each item of the collector (one TO phase) extends the replay buffer; then K_i gradient steps, each on one
   uniformly sampled batch: a critic step (``CactoLoss.loss_critic``), an actor step with the just-updated critic
   (``CactoLoss.loss_actor``), a soft update of the target critic (``SoftUpdate``, tau = ``target_rate``); then,
-  with a std-critic, as many std-critic steps (``StdCriticLoss``) on fresh batches; then the evaluation (the
+  with a std-critic, as many std-critic steps (``StdCriticLoss``) on fresh batches (drawn from every replay row with
+  its TD error, computed once per phase since the critics are fixed in it: ``std_phase``); then the evaluation (the
   actor's weights exported to the JAX actor, so the protocol's evaluation is the very code the JAX path uses) and
   an atomic checkpoint (``run_dir/checkpoints/ckpt_NNNNNN.pt``: the networks, the loss modules with the target
   critic, the optimizers, the replay buffer, the collector's key and the RNG of the batches).
@@ -36,6 +37,7 @@ from pathlib import Path
 
 import jax
 import torch
+from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import SoftUpdate
 
@@ -166,13 +168,43 @@ def gradient_step(c: TorchRLComponents) -> dict:
     return {"critic_loss": loss_critic.detach(), "actor_loss": loss_actor.detach(), **metrics}
 
 
-def std_step(c: TorchRLComponents) -> dict:
-    """One AdamW step of the std-critic (critic and target critic fixed) on a fresh batch."""
-    out = c.std_loss(c.buffer.sample())
+def std_step(c: TorchRLComponents, rows: ReplayBuffer | None = None) -> dict:
+    """One AdamW step of the std-critic (critic and target critic fixed) on a fresh batch of ``rows`` (a replay
+    buffer of (observation, td_error) rows, :func:`std_rows`; default: the replay buffer, errors computed)."""
+    out = c.std_loss((c.buffer if rows is None else rows).sample())
     c.std_opt.zero_grad(set_to_none=True)
     out["loss_std"].backward()
     c.std_opt.step()
     return {"std_loss": out["loss_std"].detach(), **{k: out[k] for k in ("std_log_variance", "td_error_sq")}}
+
+
+def std_rows(c: TorchRLComponents, generator: torch.Generator) -> ReplayBuffer:
+    """Every replay row's observation and TD error under the current (fixed) critics, as a replay buffer that
+    samples batches of the config's size with ``generator``: what a std-critic phase trains on."""
+    rows = c.buffer[: len(c.buffer)]
+    errors = c.std_loss.td_errors(rows)
+    key = c.std_loss.tensor_keys
+    data = TensorDict({key.observation: rows.get(key.observation), key.td_error: errors}, batch_size=errors.shape)
+    out = ReplayBuffer(storage=LazyTensorStorage(len(errors)), batch_size=c.buffer._batch_size, generator=generator)
+    out.extend(data)
+    return out
+
+
+def std_phase(c: TorchRLComponents, steps: int, generator: torch.Generator) -> list[dict]:
+    """``steps`` std-critic steps after an update phase, each on a fresh uniform batch of the replay rows.
+
+    The critics are fixed for the whole phase, so each row's TD error is computed once (:func:`std_rows`) instead
+    of in every step (two critic passes per batch): the same loss on rows drawn the same way.
+    """
+    if steps <= 0:
+        return []
+    rows = std_rows(c, generator)
+    return [std_step(c, rows) for _ in range(steps)]
+
+
+def _std_seed(seed: int, iteration: int) -> int:
+    """The seed of iteration ``iteration``'s std-critic batches (disjoint from the replay buffer's ``seed + 1``)."""
+    return (seed + 1) * 1_000_003 + iteration
 
 
 # ---- checkpoints ----------------------------------------------------------------------------------------------
@@ -305,9 +337,9 @@ def train(
                         break
             done_steps = len(rows)
             t_upd = time.perf_counter() - t_upd
-            t_std, std_rows = time.perf_counter(), []
-            if c.std_loss is not None:
-                std_rows = [std_step(c) for _ in range(done_steps)]
+            t_std, std_metrics = time.perf_counter(), []
+            if c.std_loss is not None:  # its batches: a generator of (seed, iteration), so a resume redraws them
+                std_metrics = std_phase(c, done_steps, torch.Generator().manual_seed(_std_seed(seed, i)))
             t_std = time.perf_counter() - t_std
             prog = {
                 "iteration": i + 1,
@@ -327,7 +359,7 @@ def train(
                 "std_seconds": t_std,
                 "buffer_size": len(c.buffer),
                 **_mean_metrics(rows),
-                **_mean_metrics(std_rows),
+                **_mean_metrics(std_metrics),
             }
             if (i + 1) % config.eval_every == 0 or last:
                 policy = networks.make_policy(config.network, c.actor.jax_layers(), c.actor.jax_normalizer())
@@ -375,4 +407,14 @@ if __name__ == "__main__":
     main()
 
 
-__all__ = ["ALGORITHM", "TorchRLComponents", "TorchRLTrainResult", "build", "gradient_step", "std_step", "train"]
+__all__ = [
+    "ALGORITHM",
+    "TorchRLComponents",
+    "TorchRLTrainResult",
+    "build",
+    "gradient_step",
+    "std_phase",
+    "std_rows",
+    "std_step",
+    "train",
+]
