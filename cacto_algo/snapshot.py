@@ -21,6 +21,7 @@ change, as for any resume.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import os
 import shutil
@@ -72,7 +73,7 @@ def write(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
         {
             "source_run": str(run_dir),
             "checkpoint": path.name,
-            "progress": result.progress.__dict__,
+            "progress": dataclasses.asdict(result.progress),
             "dropped": f"the replay buffer ({int(state.buffer.size)} of {capacity} samples)",
         },
     )

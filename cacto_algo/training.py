@@ -386,6 +386,11 @@ def train(
                 state.buffer, task, params, sol.xs, sol.us, sol.value_grad, jnp.asarray(keep), n=config.td_n
             )
             state = TrainState(nets=state.nets, buffer=buf, key=key)
+            if int(buf.size) == 0:  # e.g. a snapshot's continuation whose first phase failed: no row to sample
+                raise RuntimeError(
+                    f"{task.id}: no TO solve has succeeded yet (phase {i}: 0 of {keep.size}), so there is nothing to "
+                    "train on; raise the iLQR budget or check the task's cost bound"
+                )
             # update phase
             k_i = min(config.updates_at(i), config.total_updates - prog.updates)
             key, k_upd = jax.random.split(state.key)

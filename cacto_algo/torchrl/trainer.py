@@ -185,7 +185,7 @@ def std_rows(c: TorchRLComponents, generator: torch.Generator) -> ReplayBuffer:
     errors = c.std_loss.td_errors(rows)
     key = c.std_loss.tensor_keys
     data = TensorDict({key.observation: rows.get(key.observation), key.td_error: errors}, batch_size=errors.shape)
-    out = ReplayBuffer(storage=LazyTensorStorage(len(errors)), batch_size=c.buffer._batch_size, generator=generator)
+    out = ReplayBuffer(storage=LazyTensorStorage(len(errors)), batch_size=c.buffer.batch_size, generator=generator)
     out.extend(data)
     return out
 
