@@ -1,7 +1,9 @@
-"""Shared test setup: keep torch to one thread, import the third-party task so every registry-wide test
-covers it, and expose the task ids."""
+"""Shared test setup: keep torch to one thread, share JAX's compiled programs between the test processes, import
+the third-party task so every registry-wide test covers it, and expose the task ids."""
 
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 
@@ -17,9 +19,21 @@ import tests.thirdparty.pendulum  # noqa: E402,F401  (registers ThirdPartyPendul
 
 THIRD_PARTY_ID = "ThirdPartyPendulum-v0"
 
-#: Registry tasks whose registry-wide cases run in the slow run only (``pytest -m slow``): the two step planners
-#: (their registry-wide cases compile for ~80 s; tests/test_aliengo_planner.py covers them in the default run).
-SLOW_REGISTRY_IDS = ("CactoAlienGoPlanner-v0", "CactoAlienGoPlanner-v1")
+#: Registry tasks whose registry-wide cases (the conformance suites, the torch and CasADi views) run in the slow run
+#: only (``pytest -m slow``), so that the default run fits 10 minutes on 2 cores: the two step planners (their
+#: cases compile for ~80 s; tests/test_aliengo_planner.py covers them in the default run) and the three costliest
+#: of the rest to compile, the car and the two MuJoCo arms (~40% of the registry-wide time; their own tests,
+#: tests/test_arms_mujoco.py, tests/test_new_tasks.py, tests/test_evaluate.py, stay in the default run). The
+#: default run keeps the registry-wide cases of the point mass, the single integrator, the 1-D toy and the
+#: third-party task registered from outside (tests/thirdparty): every code path of the views, on fewer tasks. The
+#: finite-difference check of every task's derivatives keeps all but the planners (``PLANNER_IDS``).
+PLANNER_IDS = ("CactoAlienGoPlanner-v0", "CactoAlienGoPlanner-v1")
+SLOW_REGISTRY_IDS = (
+    *PLANNER_IDS,
+    "CactoDubinsCar-v0",
+    "CactoManipulator-v0",
+    "CactoReacher-v0",
+)
 
 
 def registry_params(task_ids, slow=SLOW_REGISTRY_IDS):
@@ -27,3 +41,34 @@ def registry_params(task_ids, slow=SLOW_REGISTRY_IDS):
     import pytest
 
     return [pytest.param(t, marks=pytest.mark.slow) if t in slow else t for t in task_ids]
+
+
+#: The environment variable naming the test run's JAX compilation cache (set by the controlling process).
+JAX_CACHE_ENV = "CACTO_TEST_JAX_CACHE"
+
+
+def pytest_configure(config):
+    """One JAX persistent compilation cache per test run, shared by the pytest-xdist workers.
+
+    Most of the test time is XLA compiling; the workers (and tests within one, where each builds its own jitted
+    closure of the same program) compile many identical programs, which the cache compiles once. The controlling
+    process makes a fresh directory (so a run never reads a previous run's programs) before the workers start, and
+    they inherit it through the environment; ``pytest_unconfigure`` removes it. Set ``CACTO_TEST_JAX_CACHE`` to a
+    directory of your own to keep (and reuse) the programs across runs, or to ``off`` for no cache.
+    """
+    if os.environ.get(JAX_CACHE_ENV) == "off":
+        return
+    if not hasattr(config, "workerinput") and JAX_CACHE_ENV not in os.environ:
+        os.environ[JAX_CACHE_ENV] = tempfile.mkdtemp(prefix="cacto-test-jax-cache-")
+        config._cacto_jax_cache_owned = os.environ[JAX_CACHE_ENV]
+    import jax
+
+    jax.config.update("jax_compilation_cache_dir", os.environ[JAX_CACHE_ENV])
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+
+
+def pytest_unconfigure(config):
+    owned = getattr(config, "_cacto_jax_cache_owned", None)
+    if owned:
+        shutil.rmtree(owned, ignore_errors=True)
+        os.environ.pop(JAX_CACHE_ENV, None)

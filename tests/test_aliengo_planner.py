@@ -6,6 +6,7 @@ rest, as for every task.)"""
 
 from __future__ import annotations
 
+import functools
 import math
 
 import jax
@@ -222,13 +223,17 @@ def test_restart_state_keeps_the_stance_pair_by_mirroring(x64, task_id):
     low, high = task.control_bounds(params)
     us = jax.random.uniform(jax.random.PRNGKey(4), (6, 4, task.control_dim), minval=low, maxval=high)
     flip_u = jnp.asarray([1.0, -1.0, 1.0, -1.0, 1.0, 1.0])
+    # jitted once for the six starts (op by op in float64 this test took ~20 s)
+    dynamics, restart = jax.jit(task.dynamics), jax.jit(task.restart_state)
+    feasible, rollout = jax.jit(task.is_feasible), jax.jit(functools.partial(functional.rollout, task))
+    running, terminal = jax.jit(task.running_cost), jax.jit(task.terminal_cost)
     for x0, u in zip(x0s, us):
-        x1 = task.dynamics(x0, u[0], params)  # k = 1: FR + RL stand
-        r = task.restart_state(x1, params)
+        x1 = dynamics(x0, u[0], params)  # k = 1: FR + RL stand
+        r = restart(x1, params)
         assert float(r[-1]) == 0.0 and float(lipm.pair_sign(r[-1])) == 1.0
-        assert bool(task.is_feasible(r, params)) == bool(task.is_feasible(x1, params))
-        xs = functional.rollout(task, params, x1, u[1:])
-        rs = functional.rollout(task, params, r, u[1:] * flip_u)
+        assert bool(feasible(r, params)) == bool(feasible(x1, params))
+        xs = rollout(params, x1, u[1:])
+        rs = rollout(params, r, u[1:] * flip_u)
         for j in range(3):
             a, b = task.split(xs[j], params), task.split(rs[j], params)
             assert float(a.k) == j + 1 and float(b.k) == j
@@ -242,13 +247,13 @@ def test_restart_state_keeps_the_stance_pair_by_mirroring(x64, task_id):
             for fa, fb in zip(feet_a, feet_b):
                 np.testing.assert_allclose(fb, [fa[0], 2 * line - fa[1]], rtol=1e-12, atol=1e-12)
             np.testing.assert_allclose(
-                task.running_cost(rs[j], u[1 + j] * flip_u, params),
-                task.running_cost(xs[j], u[1 + j], params),
+                running(rs[j], u[1 + j] * flip_u, params),
+                running(xs[j], u[1 + j], params),
                 rtol=1e-9,
             )
-        np.testing.assert_allclose(task.terminal_cost(rs[-1], params), task.terminal_cost(xs[-1], params), rtol=1e-9)
-        x2 = task.dynamics(x1, u[1], params)  # k = 2: the even pair again, nothing to mirror
-        np.testing.assert_array_equal(task.restart_state(x2, params), x2.at[-1].set(0.0))
+        np.testing.assert_allclose(terminal(rs[-1], params), terminal(xs[-1], params), rtol=1e-9)
+        x2 = dynamics(x1, u[1], params)  # k = 2: the even pair again, nothing to mirror
+        np.testing.assert_array_equal(restart(x2, params), x2.at[-1].set(0.0))
 
 
 @pytest.mark.slow  # 28 s (v0) and 54 s (v1), mostly compiling; tests/test_ilqr.py solves v0 in the default run

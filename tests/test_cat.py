@@ -326,7 +326,9 @@ def test_transform_passes_check_env_specs(toy_env):
 def test_transform_writes_the_cores_delta_and_the_shaped_reward(toy_env):
     cat = _cat(toy_env)
     before = core.CaTState(spec=SPEC, c_max=jnp.array(cat.c_max.numpy().copy()), count=jnp.asarray(int(cat.count)))
-    td = toy_env.rollout(12, break_when_any_done=False)  # random actions in [-1, 1]: both constraints fire
+    with torch.random.fork_rng():  # the random actions come from torch's global RNG: make them this test's own
+        torch.manual_seed(0)
+        td = toy_env.rollout(12, break_when_any_done=False)  # random actions in [-1, 1]: both constraints fire
     violations, delta = td["next", "constraint_violations"], td["next", "cat_delta"][..., 0]
     assert torch.all(td["cat_delta"][:, 0] == 0)  # 0 at reset
     assert (delta == 1).any() and ((delta > 0) & (delta < 1)).any()

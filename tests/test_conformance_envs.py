@@ -150,10 +150,13 @@ def test_render_rgb_array(task_id):
 @pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
 def test_vector_env_equals_single_envs_step_for_step(task_id):
     n, seed = 3, 11
-    vec = gym.make_vec(task_id, num_envs=n, vectorization_mode="vector_entry_point")
+    # a short horizon: the episode end and the autoreset are what this checks, not the length (each step here
+    # costs n + 1 host round trips)
+    horizon = min(cacto_envs.make_task(task_id).horizon, 12)
+    vec = gym.make_vec(task_id, num_envs=n, vectorization_mode="vector_entry_point", horizon=horizon)
     assert vec.metadata["autoreset_mode"] == vec.unwrapped.autoreset_mode == gym.vector.AutoresetMode.SAME_STEP
-    singles = [gym.make(task_id) for _ in range(n)]
-    horizon = vec.unwrapped.task.horizon
+    singles = [gym.make(task_id, horizon=horizon) for _ in range(n)]
+    assert vec.unwrapped.task.horizon == singles[0].unwrapped.task.horizon == horizon
     n_steps = horizon + 5  # crosses one autoreset
     actions = _random_actions(vec.unwrapped.task, n_steps * n, seed=5).reshape(n_steps, n, -1)
     v_obs, _ = vec.reset(seed=seed)

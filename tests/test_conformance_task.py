@@ -15,7 +15,7 @@ import pytest
 import cacto_envs
 from cacto_envs import functional
 from cacto_envs.task import Task
-from tests.conftest import registry_params
+from tests.conftest import PLANNER_IDS, registry_params
 
 TASK_IDS = cacto_envs.list_tasks()
 
@@ -50,7 +50,7 @@ def _random_point(task, params, key):
     return x, u
 
 
-@pytest.mark.parametrize("task_id", registry_params(TASK_IDS))
+@pytest.mark.parametrize("task_id", registry_params(TASK_IDS, slow=PLANNER_IDS))  # every other task, by default
 def test_gradients_match_central_differences_float64(task_id):
     with jax.enable_x64(True):
         task = cacto_envs.make_task(task_id)

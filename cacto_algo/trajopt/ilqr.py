@@ -93,8 +93,9 @@ class LoopState:
     finishing: jax.Array  # [B] stepped with a small decrease: stop after the next backward pass
     failed: jax.Array  # [B] non-finite start
     iterations: jax.Array  # [B] int32
-    history: jax.Array  # [max_iter + 1, B]
+    history: jax.Array  # [rows, B], rows = _history_rows(max_iter) >= max_iter + 1 (the rest stays NaN)
     it: jax.Array  # scalar int32, the next iteration's index
+    max_iter: jax.Array  # scalar int32, the cap (traced: budgets that share a history size share a compilation)
 
 
 def _bounds(task: Task, params: Params, config: ILQRConfig, dtype):
@@ -109,9 +110,23 @@ def _mask(mask: jax.Array, new: jax.Array, old: jax.Array) -> jax.Array:
     return jnp.where(mask.reshape((1,) * (new.ndim - 1) + (-1,)), new, old)
 
 
+#: The iteration caps share a compilation within each of these history sizes (cap + 1 <= rows): the naive and
+#: the actor budget of a task (e.g. 177 and 42 iterations) compile once, not twice.
+_HISTORY_ROWS = (256, 1024, 4096)
+
+
+def _history_rows(max_iter: int) -> int:
+    """The rows of the compiled cost history for a cap of ``max_iter`` iterations (>= max_iter + 1)."""
+    need = max_iter + 1
+    return next((r for r in _HISTORY_ROWS if r >= need), -(-need // _HISTORY_ROWS[-1]) * _HISTORY_ROWS[-1])
+
+
 @functools.partial(jax.jit, static_argnames=("task", "config"))
-def _init(task: Task, config: ILQRConfig, params: Params, x0s: jax.Array, us0: jax.Array) -> LoopState:
-    """The state before iteration 0 (batch-last inputs x0s [n, B], us0 [T, m, B])."""
+def _init(
+    task: Task, config: ILQRConfig, params: Params, x0s: jax.Array, us0: jax.Array, max_iter: jax.Array
+) -> LoopState:
+    """The state before iteration 0 (batch-last inputs x0s [n, B], us0 [T, m, B]); ``config.max_iter + 1`` is
+    the history's rows (``_kernel_config``), ``max_iter`` the real cap."""
     bounds = _bounds(task, params, config, x0s.dtype)
     if bounds is not None:
         us0 = jnp.clip(us0, bounds[0][None, :, None], bounds[1][None, :, None])
@@ -131,6 +146,7 @@ def _init(task: Task, config: ILQRConfig, params: Params, x0s: jax.Array, us0: j
         iterations=jnp.zeros((n_b,), jnp.int32),
         history=jnp.full((config.max_iter + 1, n_b), jnp.nan, x0s.dtype).at[0].set(r.cost),
         it=jnp.zeros((), jnp.int32),
+        max_iter=jnp.asarray(max_iter, jnp.int32),
     )
 
 
@@ -143,14 +159,16 @@ def _iteration(task: Task, config: ILQRConfig, structure, params: Params, s: Loo
 
     running = ~s.done
     grad_small = jnp.max(jnp.abs(bw.grad), axis=(0, 1)) <= config.grad_tol
-    tries = running & ~s.finishing & ~grad_small & (s.it < config.max_iter)
+    tries = running & ~s.finishing & ~grad_small & (s.it < s.max_iter)
     improved = cand.cost < s.cost
     take = tries & improved
     small = (s.cost - cand.cost) <= config.cost_rtol * jnp.maximum(1.0, jnp.abs(s.cost))
     converged_now = running & (s.finishing | grad_small | (tries & ~improved))
     stop = converged_now | (running & ~tries)  # the last iteration stops everyone still running
     cost = jnp.where(take, cand.cost, s.cost)
-    history = jax.lax.dynamic_update_index_in_dim(s.history, cost, jnp.minimum(s.it + 1, config.max_iter), 0)
+    row = jnp.minimum(s.it + 1, s.max_iter)  # the last iteration (it = max_iter) takes no step: nothing to write
+    old_row = jax.lax.dynamic_index_in_dim(s.history, row, 0, keepdims=False)
+    history = jax.lax.dynamic_update_index_in_dim(s.history, jnp.where(s.it < s.max_iter, cost, old_row), row, 0)
     return LoopState(
         xs=_mask(take, cand.xs, s.xs),
         us=_mask(take, cand.us, s.us),
@@ -161,8 +179,9 @@ def _iteration(task: Task, config: ILQRConfig, structure, params: Params, s: Loo
         finishing=s.finishing | (take & small),
         failed=s.failed,
         iterations=s.iterations + tries.astype(jnp.int32),
-        history=jnp.where(s.it < config.max_iter, history, s.history),
+        history=history,
         it=s.it + 1,
+        max_iter=s.max_iter,
     )
 
 
@@ -178,7 +197,7 @@ def _run(task: Task, config: ILQRConfig, structure, params: Params, state: LoopS
     """Iterate the bucket until every problem stopped, or iteration ``it_stop`` (traced: no recompile)."""
 
     def cond(s: LoopState):
-        return (s.it < it_stop) & (s.it <= config.max_iter) & jnp.any(~s.done)
+        return (s.it < it_stop) & (s.it <= s.max_iter) & jnp.any(~s.done)
 
     return jax.lax.while_loop(cond, functools.partial(_iteration, task, config, structure, params), state)
 
@@ -211,9 +230,11 @@ def _take(fields: dict, cols: np.ndarray) -> dict:
 
 def _kernel_config(config: ILQRConfig) -> ILQRConfig:
     """``config`` with the fields the compiled loop never reads set to fixed values, so that configs
-    differing only in those (the success rule, the compaction schedule) share one compilation."""
+    differing only in those (the success rule, the compaction schedule) share one compilation; ``max_iter`` becomes
+    the history's rows - 1 (the real cap is traced, ``LoopState.max_iter``)."""
     return dataclasses.replace(
         config,
+        max_iter=_history_rows(config.max_iter) - 1,
         cost_bound=float("inf"),
         require_convergence=True,
         compact=True,
@@ -226,7 +247,7 @@ def _kernel_config(config: ILQRConfig) -> ILQRConfig:
 def _solve_last(task, config, structure, params, x0s, us0, place) -> dict:
     """Run the batch-last problems to the end; returns the final state of every problem, on the host."""
     kernel = _kernel_config(config)
-    state = _init(task, kernel, params, x0s, us0)
+    state = _init(task, kernel, params, x0s, us0, jnp.asarray(config.max_iter, jnp.int32))
     n_b = x0s.shape[-1]
     slots = np.arange(n_b)  # slot -> problem index (-1: padding)
     final = None  # host arrays of every problem, filled as problems leave their bucket
@@ -345,7 +366,7 @@ def _solution(host: dict, config: ILQRConfig, n_batch: int) -> ILQRSolution:
     """The batch-first ILQRSolution of the final host state (padding dropped)."""
     first = lambda a: np.moveaxis(a, -1, 0)[:n_batch]  # noqa: E731
     xs, us, cost, vx = first(host["xs"]), first(host["us"]), host["cost"][:n_batch], first(host["value_grad"])
-    history = first(host["history"])
+    history = first(host["history"])[:, : config.max_iter + 1]
     # rows after the bucket stopped were never written: hold the final cost there
     hold = np.isnan(history) & (np.arange(history.shape[1])[None, :] > 0)
     history = np.where(hold, cost[:, None], history)
