@@ -23,11 +23,12 @@ def test_calibration_percentiles_are_those_of_the_solves():
 
 
 def test_unconverged_problems_count_as_the_cap():
-    task = cacto_envs.make_task("CactoPointMass-v0", horizon=40)
-    result = calibrate(task, n_starts=8, cap=2, seed=0)
+    # the problems of the test above (Toy1D needs up to ~14 iterations) under a cap of 2: its compiled solver
+    task = cacto_envs.make_task("CactoToy1D-v0")
+    result = calibrate(task, n_starts=24, cap=2, seed=1)
+    assert not result.converged.all()
     assert np.all(result.iterations[~result.converged] == 2)
-    if not result.converged.all():
-        assert result.budget.naive == 2
+    assert result.budget.naive == 2
 
 
 def test_generated_table_round_trips(tmp_path, monkeypatch):

@@ -238,13 +238,13 @@ def test_a_nan_start_fails_alone(point_mass):
 
 def test_the_cap_is_not_convergence(point_mass):
     task, x0s, _ = point_mass
-    capped = dataclasses.replace(CONFIG, max_iter=3)
-    out = solve_batch(task, x0s[:2], config=capped)
+    capped = dataclasses.replace(CONFIG, max_iter=3)  # the fixture's batch and config but the cap: no recompile
+    out = solve_batch(task, x0s, config=capped)
     assert not np.any(np.asarray(out.converged)) and not np.any(np.asarray(out.success))
     assert np.all(np.asarray(out.iterations) == 3)
-    lax = solve_batch(task, x0s[:2], config=dataclasses.replace(capped, require_convergence=False))
+    lax = solve_batch(task, x0s, config=dataclasses.replace(capped, require_convergence=False))
     assert np.all(np.asarray(lax.success))
-    bounded = solve_batch(task, x0s[:2], config=dataclasses.replace(capped, require_convergence=False, cost_bound=-1e9))
+    bounded = solve_batch(task, x0s, config=dataclasses.replace(capped, require_convergence=False, cost_bound=-1e9))
     assert not np.any(np.asarray(bounded.success))
 
 
