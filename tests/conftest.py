@@ -6,6 +6,11 @@ import shutil
 import tempfile
 
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
+# Most of the test time is XLA compiling programs that then run for a fraction of a second: LLVM's level 1 instead
+# of its default 2 compiles the iLQR loop ~22% faster (Toy1D, 16 problems: 16.5 s -> 12.9 s) and ran it as fast
+# (level 0 compiles faster still but runs 4x slower). Tests only; set XLA_FLAGS yourself to override.
+if "XLA_FLAGS" not in os.environ:
+    os.environ["XLA_FLAGS"] = "--xla_backend_optimization_level=1"
 
 try:  # torch on a shared 2-core machine: one thread, or SB3/TorchRL run 6-10x slower
     import torch
