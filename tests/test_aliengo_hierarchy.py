@@ -139,6 +139,7 @@ def test_standing_still_moves_the_target_and_obstacle_and_truncates():
     assert not info["fell"]  # holding the home pose, the robot stands
 
 
+@pytest.mark.slow  # 10-25 s, mostly compiling: in the slow run so that the default run fits 10 minutes
 def test_an_obstacle_running_into_the_trunk_ends_the_episode():
     env = hierarchy.AlienGoHierarchyEnv()
     env.reset(seed=0, options={"planner_state": _quiet_room(obstacle=(1.2, 0.0), obstacle_velocity=(-3.0, 0.0))})

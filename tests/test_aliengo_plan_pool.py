@@ -47,6 +47,7 @@ def test_at_rest_keeps_the_room_and_zeroes_the_velocity(planner):
     assert float(s.k) == 0.0
 
 
+@pytest.mark.slow  # 10-25 s, mostly compiling: in the slow run so that the default run fits 10 minutes
 def test_planner_plans_start_at_the_origin_at_home_and_follow_the_walk(planner, tmp_path):
     task, params, x0s = planner
     controller = _controller(task, params)

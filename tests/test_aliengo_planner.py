@@ -253,7 +253,7 @@ def test_restart_state_keeps_the_stance_pair_by_mirroring(x64, task_id):
             )
         np.testing.assert_allclose(terminal(rs[-1], params), terminal(xs[-1], params), rtol=1e-9)
         x2 = dynamics(x1, u[1], params)  # k = 2: the even pair again, nothing to mirror
-        np.testing.assert_array_equal(restart(x2, params), x2.at[-1].set(0.0))
+        np.testing.assert_allclose(restart(x2, params), x2.at[-1].set(0.0), rtol=0, atol=1e-12)  # jitted: to rounding
 
 
 @pytest.mark.slow  # 28 s (v0) and 54 s (v1), mostly compiling; tests/test_ilqr.py solves v0 in the default run

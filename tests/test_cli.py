@@ -222,6 +222,7 @@ def _synthetic_run(task_id, tmp_path):
     )
 
 
+@pytest.mark.slow  # 10-25 s, mostly compiling: in the slow run so that the default run fits 10 minutes
 def test_value_map_and_run_plots_of_a_navigation_task(tmp_path):
     result = _synthetic_run("CactoPointMass-v0", tmp_path)
     task = cacto_envs.make_task("CactoPointMass-v0")

@@ -110,6 +110,7 @@ def test_cost_structure_finds_what_the_point_mass_cost_reads():
     assert derivatives.CostStructure.dense(task).x_used == tuple(range(task.state_dim))
 
 
+@pytest.mark.slow  # 10-25 s, mostly compiling: in the slow run so that the default run fits 10 minutes
 def test_sparse_linearization_equals_dense_hessians():
     """The compact blocks, expanded, are the dense autodiff Hessians (jax.hessian) clipped."""
     task = cacto_envs.make_task("CactoPointMass-v0", horizon=7)

@@ -75,6 +75,7 @@ def test_best_of_keeps_the_lowest_successful_cost_and_the_base_on_ties():
         multistart.best_of(base, explored, 3)
 
 
+@pytest.mark.slow  # 10-25 s, mostly compiling: in the slow run so that the default run fits 10 minutes
 def test_exploration_finds_the_deeper_well_and_never_loses():
     """Toy1D from the middle well: the naive warm start stays there; random-prefix warm starts reach the deepest
     well (x ~ -1.81) from some start, the kept solution is never worse than the base one, and it is a real
