@@ -318,6 +318,10 @@ def solve_batch(
     Returns:
       An ILQRSolution with a leading batch axis B (host-backed jax arrays). With several local devices the
       batch is sharded over all of them (padded to a multiple of the device count; the padding is dropped).
+      A batch smaller than ``config.min_bucket`` is padded to it with copies of its last problem (dropped too),
+      so that every small batch runs one compiled program; a copy iterates exactly as its original, so the
+      shared iteration count is that of the unpadded batch and every real problem's result too (up to the last-bit
+      rounding of differently vectorized kernels).
     """
     params = task.default_params() if params is None else params
     config = ILQRConfig.for_task(task.id) if config is None else config
@@ -341,6 +345,10 @@ def solve_batch(
         structure = derivatives.cost_structure(task, _concrete_params(task, params))
         if structure.used_fraction(task) > SPARSE_MAX_USED:
             structure = None
+    if n_batch < config.min_bucket:  # one compiled program for every small batch (the copies are dropped below)
+        pad = config.min_bucket - n_batch
+        x0s = jnp.concatenate([x0s, jnp.repeat(x0s[-1:], pad, axis=0)])
+        us_init = jnp.concatenate([us_init, jnp.repeat(us_init[-1:], pad, axis=0)])
     x_last, u_last, place = sharding.to_batch_last(x0s, us_init)
     host = _solve_last(task, config, structure, params, x_last, u_last, place)
     if structure is not None:
