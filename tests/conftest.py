@@ -5,6 +5,8 @@ import os
 import shutil
 import tempfile
 
+import pytest
+
 os.environ.setdefault("XLA_PYTHON_CLIENT_PREALLOCATE", "false")
 # Most of the test time is XLA compiling programs that then run for a fraction of a second: LLVM's level 1 instead
 # of its default 2 compiles the iLQR loop ~22% faster (Toy1D, 16 problems: 16.5 s -> 12.9 s) and ran it as fast
@@ -77,3 +79,15 @@ def pytest_unconfigure(config):
     if owned:
         shutil.rmtree(owned, ignore_errors=True)
         os.environ.pop(JAX_CACHE_ENV, None)
+
+
+@pytest.fixture(scope="module")
+def small_generic_eval_set():
+    """16 sampled evaluation states instead of ``training.GENERIC_EVAL_STATES`` (64) for a module's tests: a tiny
+    run's evaluations then reuse its TO phases' compiled batch (16 problems; speed only). Use it with
+    ``pytestmark = pytest.mark.usefixtures("small_generic_eval_set")``."""
+    from cacto_algo import training
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(training, "GENERIC_EVAL_STATES", 16)
+        yield

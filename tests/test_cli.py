@@ -14,6 +14,9 @@ from cacto_algo import checkpoint, cli, evaluate, plots, training
 from cacto_algo.config import CactoConfig
 from cacto_envs import functional
 
+#: 16 sampled evaluation states (tests/conftest.py): the evaluations reuse the TO phases' compiled batch
+pytestmark = pytest.mark.usefixtures("small_generic_eval_set")
+
 #: A run small enough for this CPU: 2 iterations of 10 updates (the second warm-started by the actor).
 TINY = [
     "--updates",

@@ -8,6 +8,9 @@ import pytest
 import cacto_algo
 from cacto_algo import Cacto
 
+#: 16 sampled evaluation states (tests/conftest.py): the evaluations reuse the TO phases' compiled batch
+pytestmark = pytest.mark.usefixtures("small_generic_eval_set")
+
 TASK = "CactoToy1D-v0"
 #: The tiny run of tests/test_cli.py (the same config: its compiled programs are reused in one pytest process).
 TINY = dict(to_problems=16, batch_size=64, buffer_size=4096, updates_schedule=(10,), chunk=10)

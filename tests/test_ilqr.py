@@ -262,11 +262,13 @@ def test_value_gradient_matches_finite_differences():
         assert np.all(np.asarray(base.converged))
         n = task.state_dim
         shifts = np.concatenate([np.eye(n), -np.eye(n)]) * h  # [2n, n]
-        starts = (x0[:, None, :] + shifts[None]).reshape(-1, n)
-        warm = np.repeat(np.asarray(base.us), 2 * n, axis=0)
-        moved = solve_batch(task, jnp.asarray(starts), us_init=jnp.asarray(warm), config=config)
-        assert np.all(np.asarray(moved.converged))
-        costs = np.asarray(moved.cost).reshape(x0.shape[0], 2, n)
+        costs = []
+        for i in range(x0.shape[0]):  # 2n = 10 problems per solve: the base solve's compiled program (min_bucket)
+            warm = np.repeat(np.asarray(base.us)[i : i + 1], 2 * n, axis=0)
+            moved = solve_batch(task, jnp.asarray(x0[i] + shifts), us_init=jnp.asarray(warm), config=config)
+            assert np.all(np.asarray(moved.converged))
+            costs.append(np.asarray(moved.cost).reshape(2, n))
+        costs = np.stack(costs)
         fd = (costs[:, 0] - costs[:, 1]) / (2 * h)
     np.testing.assert_allclose(np.asarray(base.value_grad)[:, 0], fd, rtol=1e-5, atol=1e-7)
     assert np.all(np.abs(fd[:, :4]) > 0.1)  # a real gradient, not a trivially zero one
