@@ -52,8 +52,9 @@ class ILQRConfig:
       compact_every: iterations between two checks of the running count (each check syncs with the host).
       compact_factor: compact once the running problems fit a bucket this many times smaller. Buckets are
         16 * 2^k and 24 * 2^k problems (per device), so each size is compiled once and reused.
-      min_bucket: the smallest batch compaction goes down to, and the smallest batch a solve runs (smaller ones
-        are padded to it with copies of their last problem: one compiled program for every small batch).
+      min_bucket: the smallest batch compaction goes down to, and the smallest batch a solve of several problems
+        runs (smaller ones are padded to it with copies of their last problem: one compiled program for every
+        small batch; a single problem is solved alone).
       unroll: the ``unroll`` of the scans over time (a speed knob only).
     """
 

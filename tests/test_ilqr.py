@@ -16,7 +16,7 @@ import pytest
 
 import cacto_envs
 from cacto_algo.config import ILQRConfig
-from cacto_algo.trajopt import ILQRSolution, solve, solve_batch
+from cacto_algo.trajopt import ILQRSolution, ilqr, solve, solve_batch
 from cacto_envs import functional
 from cacto_envs.task import Task
 
@@ -211,6 +211,18 @@ def test_batched_equals_one_at_a_time(point_mass64):
         singles = [solve(task, x0s[b], config=CONFIG64) for b in range(x0s.shape[0])]
     looped = jax.tree_util.tree_map(lambda *a: jnp.stack(a), *singles)
     _assert_same_solutions(looped, sol)
+
+
+def test_a_small_batch_runs_the_min_bucket_program_and_the_same_solutions(point_mass64):
+    """3 problems are padded to min_bucket (16) like the fixture's 4: no new compilation, the same solutions."""
+    task, x0s, sol = point_mass64
+    assert CONFIG64.min_bucket == 16
+    with jax.enable_x64(True):
+        compiled = (ilqr._init._cache_size(), ilqr._run._cache_size())
+        three = solve_batch(task, x0s[:3], config=CONFIG64)
+        assert (ilqr._init._cache_size(), ilqr._run._cache_size()) == compiled
+    assert three.cost.shape == (3,) and three.xs.shape == (3, *sol.xs.shape[1:])
+    _assert_same_solutions(three, jax.tree_util.tree_map(lambda a: a[:3], sol))
 
 
 @pytest.mark.slow  # 20 s of compiles (each batch size and the sparse path); speed knobs: the default run keeps its time

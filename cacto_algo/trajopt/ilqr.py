@@ -318,10 +318,12 @@ def solve_batch(
     Returns:
       An ILQRSolution with a leading batch axis B (host-backed jax arrays). With several local devices the
       batch is sharded over all of them (padded to a multiple of the device count; the padding is dropped).
-      A batch smaller than ``config.min_bucket`` is padded to it with copies of its last problem (dropped too),
-      so that every small batch runs one compiled program; a copy iterates exactly as its original, so the
-      shared iteration count is that of the unpadded batch and every real problem's result too (up to the last-bit
-      rounding of differently vectorized kernels).
+      A batch of 2 to ``config.min_bucket`` - 1 problems is padded to ``min_bucket`` with copies of its last
+      problem (dropped too), so that every small batch runs one compiled program; a copy iterates exactly as its
+      original, so the shared iteration count is that of the unpadded batch and every real problem's result too
+      (up to the last-bit rounding of differently vectorized kernels). A single problem is solved alone: padded
+      to 16 it ran 2x (point mass) to 4x (step planner) slower once compiled, which a solve per control step
+      (receding horizon) would pay every time.
     """
     params = task.default_params() if params is None else params
     config = ILQRConfig.for_task(task.id) if config is None else config
@@ -345,7 +347,7 @@ def solve_batch(
         structure = derivatives.cost_structure(task, _concrete_params(task, params))
         if structure.used_fraction(task) > SPARSE_MAX_USED:
             structure = None
-    if n_batch < config.min_bucket:  # one compiled program for every small batch (the copies are dropped below)
+    if 1 < n_batch < config.min_bucket:  # one compiled program for every small batch (the copies are dropped below)
         pad = config.min_bucket - n_batch
         x0s = jnp.concatenate([x0s, jnp.repeat(x0s[-1:], pad, axis=0)])
         us_init = jnp.concatenate([us_init, jnp.repeat(us_init[-1:], pad, axis=0)])
