@@ -13,7 +13,7 @@ import numpy as np
 import pytest
 
 import cacto_envs
-from cacto_algo.trajopt import derivatives, eigclip, lqr
+from cacto_algo.trajopt import derivatives, eigclip, ilqr, lqr
 
 
 def _symmetric(rng, d, batch):
@@ -108,6 +108,26 @@ def test_cost_structure_finds_what_the_point_mass_cost_reads():
     s = derivatives.cost_structure(task)
     assert s.x_used == (0, 1) and s.u_used == (0, 1) and s.xT_used == (0, 1)  # position and controls only
     assert derivatives.CostStructure.dense(task).x_used == tuple(range(task.state_dim))
+
+
+def test_the_dense_check_sees_every_problem_of_a_batch_in_chunks():
+    """``ilqr._leak`` (the dense re-check of the sparsity probe) in chunks of ilqr.LEAK_CHUNK problems, the last
+    one padded: zero under the true structure; under a structure that lacks y (which the cost reads) it is caught,
+    and it grows with the y-gradient of the one problem moved far in y in the padded chunk."""
+    task = cacto_envs.make_task("CactoPointMass-v0")  # the probe's program is the structure test's
+    params = task.default_params()
+    true = derivatives.cost_structure(task, params)
+    missing_y = derivatives.CostStructure(x_used=(0,), u_used=true.u_used, xT_used=(0,))
+    n_b = ilqr.LEAK_CHUNK + 8  # two chunks, the second one padded
+    xs = np.zeros((task.horizon + 1, task.state_dim, n_b), np.float32)
+    xs[:, 0, :] = 14.0  # far from the goal and the obstacles
+    us = np.zeros((task.horizon, task.control_dim, n_b), np.float32)
+    place = lambda a: a  # noqa: E731  (one device)
+    caught = ilqr._leak(task, missing_y, params, xs, us, place)
+    assert ilqr._leak(task, true, params, xs, us, place) == 0.0 and caught > 0.0
+    xs[:, 1, n_b - 3] = 10.0
+    assert ilqr._leak(task, true, params, xs, us, place) == 0.0
+    assert ilqr._leak(task, missing_y, params, xs, us, place) > 2 * caught
 
 
 @pytest.mark.slow  # 10-25 s, mostly compiling: in the slow run so that the default run fits 10 minutes

@@ -354,8 +354,7 @@ def solve_batch(
     x_last, u_last, place = sharding.to_batch_last(x0s, us_init)
     host = _solve_last(task, config, structure, params, x_last, u_last, place)
     if structure is not None:
-        xs_final, us_final = place(jnp.asarray(host["xs"])), place(jnp.asarray(host["us"]))
-        leak = float(_dense_leak(task, structure, params, xs_final, us_final))
+        leak = _leak(task, structure, params, host["xs"], host["us"], place)
         if leak > 0:
             warnings.warn(
                 f"{task.id}: the costs depend on coordinates the sparsity probe missed (entry {leak:.3g}); "
@@ -367,9 +366,26 @@ def solve_batch(
     return _solution(host, config, n_batch)
 
 
+#: The dense check of the sparsity probe runs on chunks of this many problems (per device): one compiled program
+#: per task whatever the batch size (on the point mass each batch size compiled for ~5 s, measured).
+LEAK_CHUNK = 32
+
+
+def _leak(task, structure, params, xs: np.ndarray, us: np.ndarray, place) -> float:
+    """``derivatives.dense_leak`` of the host trajectories xs [T+1, n, B], us [T, m, B] (every problem's
+    gradients and Hessians), in chunks of LEAK_CHUNK problems per device, the last one padded with copies."""
+    n_b, chunk = xs.shape[-1], LEAK_CHUNK * sharding.device_count()
+    worst = 0.0
+    for start in range(0, n_b, chunk):
+        cols = np.minimum(np.arange(start, start + chunk), n_b - 1)
+        part = place(jnp.asarray(xs[..., cols])), place(jnp.asarray(us[..., cols]))
+        worst = max(worst, float(_dense_leak(task, structure, params, *part)))
+    return worst
+
+
 @functools.partial(jax.jit, static_argnames=("task", "structure"))
 def _dense_leak(task, structure, params, xs, us):
-    return derivatives.dense_leak(task, params, xs, us, structure)
+    return derivatives.dense_leak(task, params, xs, us, structure, max_hessians=xs.shape[-1])
 
 
 def _solution(host: dict, config: ILQRConfig, n_batch: int) -> ILQRSolution:
