@@ -375,12 +375,12 @@ def _leak(task, structure, params, xs: np.ndarray, us: np.ndarray, place) -> flo
     """``derivatives.dense_leak`` of the host trajectories xs [T+1, n, B], us [T, m, B] (every problem's
     gradients and Hessians), in chunks of LEAK_CHUNK problems per device, the last one padded with copies."""
     n_b, chunk = xs.shape[-1], LEAK_CHUNK * sharding.device_count()
-    worst = 0.0
-    for start in range(0, n_b, chunk):
+    worst = jnp.zeros(())
+    for start in range(0, n_b, chunk):  # dispatched asynchronously: one sync with the host, at the end
         cols = np.minimum(np.arange(start, start + chunk), n_b - 1)
         part = place(jnp.asarray(xs[..., cols])), place(jnp.asarray(us[..., cols]))
-        worst = max(worst, float(_dense_leak(task, structure, params, *part)))
-    return worst
+        worst = jnp.maximum(worst, _dense_leak(task, structure, params, *part))
+    return float(worst)
 
 
 @functools.partial(jax.jit, static_argnames=("task", "structure"))
