@@ -11,7 +11,8 @@ seed's draw):
   * walks (receding horizon, as the hierarchy plans, ``--walk-phases`` phases): the policy alone, TO from the
     naive warm start re-solved at every phase (MPC), and TO warm-started by the policy at every phase; each
     scored by the share of rooms where the CoM reaches the target (0.15 m) before touching the obstacle or a
-    wall, without falling;
+    wall, without falling; and which walkers succeed in which rooms (``walk_overlap``: the share of rooms any
+    walker succeeds in, the rooms only one does, "A without B" counts, the per-room successes);
   * the training curve of the run (metrics.jsonl): the evaluation cost against wall time, and the time to a
     converged policy: the first evaluation whose policy-alone cost is within 5% of the way from the naive TO
     cost to the run's best policy-alone cost.
@@ -103,7 +104,12 @@ def walks(task, params, policy, x0s, phases: int, progress: bool = True) -> dict
         start = time.perf_counter()
         xs, us = outcomes.walk(task, params, x0s, controller, phases)
         o = outcomes.outcome(task, params, xs, us)
-        rows[name] = {**o.summary(), "seconds": time.perf_counter() - start, "_trajectories": (xs, us)}
+        rows[name] = {
+            **o.summary(),
+            "seconds": time.perf_counter() - start,
+            "_trajectories": (xs, us),
+            "_success": o.success,
+        }
     bar.close()
     return rows
 
@@ -251,6 +257,7 @@ def main(argv: list[str] | None = None) -> int:
         "tolerance_m": outcomes.TOLERANCE,
         "plans": _strip(plan_rows),
         "walks": _strip(walk_rows),
+        "walk_overlap": outcomes.overlap({k: v["_success"] for k, v in walk_rows.items()}),
         "training": curve,
         "seconds": time.perf_counter() - start,
         "machine": {"platform": platform.platform(), "processor": platform.processor(), "devices": str(jax.devices())},
@@ -262,6 +269,7 @@ def main(argv: list[str] | None = None) -> int:
             {
                 "plans": report["plans"],
                 "walks": report["walks"],
+                "walk_overlap": {k: v for k, v in report["walk_overlap"].items() if k != "per_room"},
                 "training": {k: curve[k] for k in ("seconds_to_converged_policy", "total_seconds", "total_updates")},
             },
             indent=2,

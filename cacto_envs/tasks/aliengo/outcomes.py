@@ -101,10 +101,39 @@ class Outcome:
             "reached_rate": float(np.mean(self.reached)),
             "collision_rate": float(np.mean(self.collided)),
             "fall_rate": float(np.mean(self.fell)),
+            # never reached the target, never collided, never fell: it stopped short (a local minimum)
+            "stopped_short_rate": float(np.mean(~self.reached & ~self.collided & ~self.fell)),
             "median_phases_to_target": float(np.median(reached)) if len(reached) else None,
             "median_final_distance": float(np.median(self.final_distance)),
             "n": int(len(self.success)),
         }
+
+
+def overlap(successes: dict[str, np.ndarray]) -> dict:
+    """Which planners succeed in which rooms: ``successes`` maps a planner's name to its per-room success [B].
+
+    Returns (plain numbers, for JSON):
+      any_rate / all_rate: the share of rooms where at least one / every planner succeeds;
+      only: per planner, the rooms where it is the only one to succeed;
+      without: per ordered pair "A without B", the rooms A succeeds in and B does not;
+      per_room: the successes themselves, as lists of bools.
+    Raises ValueError when the arrays are not 1-D bools of one length, or when there are none.
+    """
+    if not successes:
+        raise ValueError("overlap: no planners given")
+    rows = {k: np.asarray(v) for k, v in successes.items()}
+    shapes = {v.shape for v in rows.values()}
+    if len(shapes) != 1 or len(next(iter(shapes))) != 1 or any(v.dtype != np.bool_ for v in rows.values()):
+        got = {k: (v.shape, str(v.dtype)) for k, v in rows.items()}
+        raise ValueError(f"overlap: expected 1-D bool arrays of one length, got {got}")
+    stack = np.stack(list(rows.values()))
+    return {
+        "any_rate": float(np.mean(np.any(stack, axis=0))),
+        "all_rate": float(np.mean(np.all(stack, axis=0))),
+        "only": {k: int(np.sum(v & (np.sum(stack, axis=0) == 1))) for k, v in rows.items()},
+        "without": {f"{a} without {b}": int(np.sum(rows[a] & ~rows[b])) for a in rows for b in rows if a != b},
+        "per_room": {k: v.tolist() for k, v in rows.items()},
+    }
 
 
 def outcome(task, params, xs, us, tolerance: float = TOLERANCE) -> Outcome:
