@@ -4,7 +4,7 @@
     python -m benchmarks.aliengo_planner --run runs/aliengo-v0 [--rooms 100] [--walk-phases 80]
 
 What it measures, on ``--rooms`` rooms drawn once from the task's start distribution (seed 1000, never a training
-seed's draw):
+seed's draw; ``--eval-seed`` draws another set):
   * plans (the task's 10-phase window): the TO cost from the naive warm start (standing still) and from the
     policy's rollout, both with the same iLQR budget (the naive p99), and the policy's own rollout cost; with
     their outcomes (cacto_envs.tasks.aliengo.outcomes: collisions along the CoM path, the target reached);
@@ -230,6 +230,13 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--run", required=True, help="a CACTO run directory (cacto train ... --out DIR)")
     parser.add_argument("--rooms", type=int, default=outcomes.EVAL_ROOMS)
     parser.add_argument("--walk-phases", type=int, default=80)
+    parser.add_argument(
+        "--eval-seed",
+        type=int,
+        default=outcomes.EVAL_SEED,
+        help=f"the rooms' seed (default {outcomes.EVAL_SEED}, the evaluation set; another seed gives a second set, "
+        "e.g. to choose between checkpoints without looking at the evaluation rooms)",
+    )
     parser.add_argument("--out", default=str(RESULTS / "aliengo_planner_cpu.json"))
     parser.add_argument("--plots", default=str(RESULTS / "plots" / "aliengo_planner"))
     parser.add_argument("--no-progress", action="store_true")
@@ -241,7 +248,7 @@ def main(argv: list[str] | None = None) -> int:
     task = cacto_envs.make_task(result.task_id)
     params = task.default_params()
     policy = result.policy()
-    x0s = outcomes.evaluation_rooms(task, params, args.rooms)
+    x0s = outcomes.evaluation_rooms(task, params, args.rooms, seed=args.eval_seed)
     start = time.perf_counter()
     plan_rows = plans(task, params, policy, x0s)
     walk_rows = walks(task, params, policy, x0s, args.walk_phases, progress=not args.no_progress)
@@ -252,7 +259,7 @@ def main(argv: list[str] | None = None) -> int:
         "run": str(run_dir),
         "algo": result.config.algo,
         "rooms": args.rooms,
-        "eval_seed": outcomes.EVAL_SEED,
+        "eval_seed": args.eval_seed,
         "walk_phases": args.walk_phases,
         "tolerance_m": outcomes.TOLERANCE,
         "plans": _strip(plan_rows),
