@@ -127,10 +127,11 @@ def overlap(successes: dict[str, np.ndarray]) -> dict:
         got = {k: (v.shape, str(v.dtype)) for k, v in rows.items()}
         raise ValueError(f"overlap: expected 1-D bool arrays of one length, got {got}")
     stack = np.stack(list(rows.values()))
+    alone = np.sum(stack, axis=0) == 1  # rooms exactly one planner succeeds in
     return {
         "any_rate": float(np.mean(np.any(stack, axis=0))),
         "all_rate": float(np.mean(np.all(stack, axis=0))),
-        "only": {k: int(np.sum(v & (np.sum(stack, axis=0) == 1))) for k, v in rows.items()},
+        "only": {k: int(np.sum(v & alone)) for k, v in rows.items()},
         "without": {f"{a} without {b}": int(np.sum(rows[a] & ~rows[b])) for a in rows for b in rows if a != b},
         "per_room": {k: v.tolist() for k, v in rows.items()},
     }
