@@ -13,8 +13,9 @@ The torch variants:
   * ``compiled_all``: also ``CactoLoss.loss_actor``, with the JAX model step (``TorchTask.action_step``) left to
     eager torch (``torch.compiler.disable``: dynamo cannot trace a DLPack call into JAX).
 
-Compilation runs with inductor's on-disk caches disabled (a cold compile, what a fresh run pays); its seconds are
-reported apart (``compiled_all``'s are those of the actor loss only: dynamo keeps the critic losses' compiled code
+Compilation runs with inductor's on-disk caches disabled (a cold compile, what a fresh run pays); its seconds (the
+first three updates and std-critic steps of a variant, which compile it) are reported apart (``compiled_all``'s are
+those of the actor loss only: dynamo keeps the critic losses' compiled code
 of the variant before, per code object). Also timed: the torch update at batch 8 (what a step costs besides its
 arithmetic: Python, TensorDict and autograd bookkeeping). Reported: the median over rounds of each variant's ms per
 update and per std-critic step; ``TorchTask.action_step`` is wrapped in ``torch.compiler.disable`` for every
