@@ -2,12 +2,12 @@
 
     python -m benchmarks.aliengo_tracking --minutes 30 --out runs/aliengo-tracking [--resume] [--backend mujoco]
 
-Trains ``baselines.cat.brax_ppo`` (Brax PPO's pieces with CaT's delta in the advantage and the reward) on
+Trains ``cacto_algo.cat.brax_ppo`` (Brax PPO's pieces with CaT's delta in the advantage and the reward) on
 ``AlienGoTrackingBraxEnv`` (MJX, random trot plans, a fresh plan every episode), with the CaT spec of the env's
 eight constraints (``tracking.CONSTRAINTS``: six soft with max_p 0.25, two hard with max_p 1). Training stops when
 the wall-time budget (``--minutes``, counted over all resumed runs, compiles included) is spent.
 
-``--backend mujoco`` trains the same learner (``baselines.cat.host_ppo``) on ``AlienGoTrackingVectorEnv`` instead:
+``--backend mujoco`` trains the same learner (``cacto_algo.cat.host_ppo``) on ``AlienGoTrackingVectorEnv`` instead:
 ``--num-envs`` MuJoCo (C) simulations stepped on the host, one batched evaluation of the task; the evaluations run
 in MuJoCo too (``make_mujoco_evaluator``), and the results go to aliengo_tracking_mujoco_cpu.json and
 plots/aliengo_tracking_mujoco/. On a CPU it does several times more env steps per second than MJX (measured
@@ -54,9 +54,9 @@ import jax.numpy as jnp
 import numpy as np
 from brax.training.agents.ppo import networks as ppo_networks
 
-from baselines.cat import host_ppo
-from baselines.cat.brax_ppo import CaTPPOConfig, CaTPPOSnapshot, make_networks, train
-from baselines.cat.core import CaTSpec
+from cacto_algo.cat import host_ppo
+from cacto_algo.cat.brax_ppo import CaTPPOConfig, CaTPPOSnapshot, make_networks, train
+from cacto_algo.cat.core import CaTSpec
 from cacto_envs.tasks.aliengo import plan_pool, tracking, tracking_env
 from cacto_envs.tasks.aliengo.tracking_vector import AlienGoTrackingVectorEnv
 
@@ -544,9 +544,9 @@ def main(argv: list[str] | None = None) -> int:
     results = Path(args.results)
     previous = json.loads(results.read_text()) if results.exists() else {}
     report_json = {
-        "what": "CaT-PPO (baselines.cat.brax_ppo) on AlienGoTrackingBraxEnv (MJX), random trot plans"
+        "what": "CaT-PPO (cacto_algo.cat.brax_ppo) on AlienGoTrackingBraxEnv (MJX), random trot plans"
         if args.backend == "mjx"
-        else "CaT-PPO (baselines.cat.host_ppo) on AlienGoTrackingVectorEnv (MuJoCo C), random trot plans",
+        else "CaT-PPO (cacto_algo.cat.host_ppo) on AlienGoTrackingVectorEnv (MuJoCo C), random trot plans",
         "command": " ".join([Path(sys.executable).name, "-m", "benchmarks.aliengo_tracking", *(argv or sys.argv[1:])]),
         "settings": settings,
         "cat_spec": {"names": list(spec.names), "kinds": list(spec.kinds), "max_p": [float(p) for p in spec.max_p]},

@@ -9,9 +9,9 @@ import numpy as np
 import pytest
 from gymnasium.vector import AutoresetMode
 
-from baselines.cat import host_ppo
-from baselines.cat.brax_ppo import CaTPPOConfig, Learner
-from baselines.cat.core import CaTSpec
+from cacto_algo.cat import host_ppo
+from cacto_algo.cat.brax_ppo import CaTPPOConfig, Learner
+from cacto_algo.cat.core import CaTSpec
 from cacto_envs.tasks.aliengo import tracking, tracking_env
 from cacto_envs.tasks.aliengo.tracking_vector import AlienGoTrackingVectorEnv
 

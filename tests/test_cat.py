@@ -1,4 +1,4 @@
-"""CaT, Constraints as Terminations (baselines/cat): the running maxima, delta, the shaped reward, the CaT-GAE in JAX
+"""CaT, Constraints as Terminations (cacto_algo/cat): the running maxima, delta, the shaped reward, the CaT-GAE in JAX
 and torch (against Brax's compute_gae, TorchRL's GAE and hand-computed values), the TorchRL Transform on a real
 cacto env (check_env_specs, a collector, ClipPPOLoss), the Brax wrapper and loss, and (slow) Brax CaT-PPO training.
 
@@ -29,10 +29,10 @@ from torchrl.modules import MLP, ProbabilisticActor, TanhNormal, ValueOperator
 from torchrl.objectives import ClipPPOLoss
 from torchrl.objectives.value import GAE
 
-from baselines.cat import core
-from baselines.cat.brax_ppo import CaTBraxWrapper, CaTPPOConfig, cat_ppo_loss, train
-from baselines.cat.core import CaTSpec
-from baselines.cat.torchrl import CaTGAE, CaTTransform, update_maxima, use_cat_gae
+from cacto_algo.cat import core
+from cacto_algo.cat.brax_ppo import CaTBraxWrapper, CaTPPOConfig, cat_ppo_loss, train
+from cacto_algo.cat.core import CaTSpec
+from cacto_algo.cat.torchrl import CaTGAE, CaTTransform, update_maxima, use_cat_gae
 from cacto_envs.adapters.brax import CactoBraxEnv
 
 TOY = "CactoToy1D-v0"
@@ -411,8 +411,9 @@ def test_torchrl_cat_ppo_end_to_end(toy_env):
 # ---- Brax: the wrapper and the loss ------------------------------------------------------------------------------
 
 
-class _BraxActionViolations(brax_envs.Wrapper):
-    """Test-only (unbatched): info['constraint_violations'] = [|a| - 0.5, |a| - 0.95], reward + BONUS."""
+class BraxActionViolations(brax_envs.Wrapper):
+    """Test-only (unbatched; shared with test_cat_resume): info["constraint_violations"] = [|a| - 0.5, |a| - 0.95],
+    reward + BONUS."""
 
     def reset(self, rng):
         state = self.env.reset(rng)
@@ -426,7 +427,7 @@ class _BraxActionViolations(brax_envs.Wrapper):
 
 
 def test_brax_wrapper_matches_the_core():
-    base = brax_envs.training.wrap(_BraxActionViolations(CactoBraxEnv(TOY)), episode_length=100)
+    base = brax_envs.training.wrap(BraxActionViolations(CactoBraxEnv(TOY)), episode_length=100)
     env = CaTBraxWrapper(base, SPEC)
     actions = jnp.array([[0.2], [-0.7], [0.99], [0.6]])
 
@@ -538,7 +539,7 @@ def test_brax_cat_ppo_trains():
     )
     log = []
     result = train(
-        _BraxActionViolations(CactoBraxEnv(TOY)), SPEC, config, seed=0, progress_fn=lambda s, m: log.append((s, m))
+        BraxActionViolations(CactoBraxEnv(TOY)), SPEC, config, seed=0, progress_fn=lambda s, m: log.append((s, m))
     )
     assert [s for s, _ in log] == [0, 128, 256] and result.env_steps == 256
     last = log[-1][1]

@@ -1,4 +1,4 @@
-"""Brax CaT-PPO's checkpoint hook (train's resume= / snapshot_fn=, used by benchmarks/aliengo_tracking.py): a run
+"""Brax CaT-PPO's checkpoint hook (train's resume= / snapshot_fn=, used by cacto_algo.aliengo.tracker_train): a run
 stopped after one epoch, pickled on the host and resumed, ends where an uninterrupted run ends, bit for bit."""
 
 from __future__ import annotations
@@ -9,15 +9,15 @@ import jax
 import numpy as np
 import pytest
 
-from baselines.cat.brax_ppo import CaTPPOConfig, CaTPPOSnapshot, train
-from baselines.cat.core import CaTSpec
+from cacto_algo.cat.brax_ppo import CaTPPOConfig, CaTPPOSnapshot, train
+from cacto_algo.cat.core import CaTSpec
 from cacto_envs.adapters.brax import CactoBraxEnv
-from tests.test_cat import _BraxActionViolations
+from tests.test_cat import BraxActionViolations
 
 SPEC = CaTSpec.create({"action_soft": "soft", "action_hard": "hard"})
 
 
-_ActionViolations = _BraxActionViolations  # test_cat's: [|a| - 0.5, |a| - 0.95], reward + 1
+_ActionViolations = BraxActionViolations  # test_cat's: [|a| - 0.5, |a| - 0.95], reward + 1
 
 
 @pytest.mark.slow  # three epoch compiles on CactoToy1D (~15 s)

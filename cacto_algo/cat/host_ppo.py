@@ -1,10 +1,10 @@
 """CaT-PPO on a host-side Gymnasium vector env (MuJoCo's C physics on the CPU): Brax PPO's learner, host rollouts.
 
-    from baselines.cat.host_ppo import train
+    from cacto_algo.cat.host_ppo import train
     result = train(AlienGoTrackingVectorEnv(32), spec, CaTPPOConfig(num_envs=32, ...), seed=0)
 
-The same algorithm as :func:`baselines.cat.brax_ppo.train` -- the same ``Learner`` (Brax's PPO networks, the
-normalizer, :func:`baselines.cat.brax_ppo.cat_ppo_loss` with CaT's discount, the SGD passes), the same
+The same algorithm as :func:`cacto_algo.cat.brax_ppo.train` -- the same ``Learner`` (Brax's PPO networks, the
+normalizer, :func:`cacto_algo.cat.brax_ppo.cat_ppo_loss` with CaT's discount, the SGD passes), the same
 training-step shape (``batch_size * num_minibatches / num_envs`` unrolls of ``unroll_length`` steps from all envs,
 then ``learner.learn``) -- but the rollouts run on the host: a jitted stochastic policy step, then the vector env's
 ``step``. Transitions are built as Brax's ``acting.generate_unroll`` builds them over an auto-resetting env:
@@ -12,7 +12,7 @@ then ``learner.learn``) -- but the rollouts run on the host: a jitted stochastic
 an end, as Brax's AutoResetWrapper gives), ``truncation`` 1 where the episode was cut without a termination.
 
 CaT on the host: after every env step the [N, K] ``info["constraint_violations"]`` fold into the running maxima
-(:func:`baselines.cat.core.update`, once per step over the batch, as :class:`CaTBraxWrapper` does), delta [N]
+(:func:`cacto_algo.cat.core.update`, once per step over the batch, as :class:`CaTBraxWrapper` does), delta [N]
 rides in the transition's ``cat_delta`` and the reward becomes max(r (1 - delta), 0).
 
 The env contract: a ``gymnasium.vector.VectorEnv`` with SAME_STEP autoreset, ``num_envs == config.num_envs``,
@@ -32,8 +32,8 @@ import jax.numpy as jnp
 import numpy as np
 from brax.training import types as brax_types
 
-from baselines.cat import core
-from baselines.cat.brax_ppo import CaTPPOConfig, CaTPPOResult, Learner, TrainingState
+from cacto_algo.cat import core
+from cacto_algo.cat.brax_ppo import CaTPPOConfig, CaTPPOResult, Learner, TrainingState
 
 
 class HostSnapshot(NamedTuple):

@@ -1,7 +1,7 @@
 """CaT as TorchRL components: a Transform that writes delta and shapes the reward, and a GAE that discounts with it.
 
-    from baselines.cat.core import CaTSpec
-    from baselines.cat.torchrl import CaTTransform, CaTGAE
+    from cacto_algo.cat.core import CaTSpec
+    from cacto_algo.cat.torchrl import CaTTransform, CaTGAE
 
     spec = CaTSpec.create({"joint_torque": "soft", "trunk_contact": "hard"})
     env = TransformedEnv(base_env, CaTTransform(spec))      # base_env emits "constraint_violations" [*B, K]
@@ -18,7 +18,7 @@ loss silently builds its default GAE on first use. :func:`use_cat_gae` assigns `
 TorchRL's own ``make_value_estimator`` does.
 
 The definitions (running maximum, hard constraints, delta, the shaped reward, the discount gamma (1 - delta_t))
-are those of :mod:`baselines.cat.core`; :func:`update_maxima` is its torch twin (tested against it).
+are those of :mod:`cacto_algo.cat.core`; :func:`update_maxima` is its torch twin (tested against it).
 
 Keys. The violations are read from ``("next", in_key)`` at each env step: either one tensor [*B, K] in
 ``spec.names`` order, or a composite whose entries are the names ([*B] or [*B, 1] each). The transform writes
@@ -43,13 +43,13 @@ from torchrl.data import Bounded, Composite
 from torchrl.envs import Transform
 from torchrl.objectives.value import GAE
 
-from baselines.cat.core import CaTSpec
+from cacto_algo.cat.core import CaTSpec
 
 
 def update_maxima(
     spec: CaTSpec, c_max: torch.Tensor, count: int | torch.Tensor, violations: torch.Tensor
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    """The torch twin of :func:`baselines.cat.core.update`: (new c_max [K], delta [...]) for violations [..., K].
+    """The torch twin of :func:`cacto_algo.cat.core.update`: (new c_max [K], delta [...]) for violations [..., K].
 
     ``count`` (an int or a 0-d tensor, so that a device-side counter needs no host sync) is the number of updates
     before this one (0: initialize). Eager torch, so NaN always raises.

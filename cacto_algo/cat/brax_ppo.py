@@ -1,6 +1,6 @@
 """CaT-PPO on Brax: a Brax env wrapper that computes delta, and a PPO loop on Brax's building blocks.
 
-    from baselines.cat.brax_ppo import CaTPPOConfig, train
+    from cacto_algo.cat.brax_ppo import CaTPPOConfig, train
     result = train(env, spec, CaTPPOConfig(num_timesteps=1_000_000), seed=0)   # env: an unbatched brax Env
     actions, _ = result.make_policy(result.params, deterministic=True)(obs, key)
 
@@ -9,13 +9,13 @@ from ``done``; CaT needs the per-step discount gamma (1 - delta_t) with delta ke
 would also trigger Brax's auto-reset). So this module assembles Brax's own pieces -- ``ppo.networks`` (networks,
 inference function), ``acting.generate_unroll`` (rollouts), ``gradients.gradient_update_fn`` (the SGD step),
 ``acme.running_statistics`` (observation normalization), ``envs.training.wrap`` (vmap, episode limit, auto-reset)
--- into Brax PPO's training-step structure, with :func:`baselines.cat.core.cat_gae` in place of ``compute_gae``.
+-- into Brax PPO's training-step structure, with :func:`cacto_algo.cat.core.cat_gae` in place of ``compute_gae``.
 With delta = 0 the loss is Brax's ``compute_ppo_loss`` (tested to 1e-6), so CaT-PPO differs from Brax PPO only
 by the CaT terms. Everything is pure JAX under ``jit`` (one compiled call per epoch): it runs unchanged on GPU.
 
 The env contract: the (unbatched) env writes ``state.info['constraint_violations']`` [K] at reset (zeros) and at
 every step, in ``spec.names`` order. :class:`CaTBraxWrapper` (outermost, over the batched env) folds the step's
-[B, K] violations into the running maxima (:func:`baselines.cat.core.update`, once per env step over the batch),
+[B, K] violations into the running maxima (:func:`cacto_algo.cat.core.update`, once per env step over the batch),
 writes ``state.info['cat_delta']`` [B] and replaces the reward by max(r (1 - delta), 0); ``done`` is untouched.
 The running maxima ride in ``state.info['cat_c_max']`` [B, K] and ``state.info['cat_count']`` [B], replicated
 across the batch so that every leaf of the state keeps the env axis first (what vmap and Brax's tools expect).
@@ -46,7 +46,7 @@ from brax.training.acme import running_statistics, specs
 from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 
-from baselines.cat import core
+from cacto_algo.cat import core
 
 VIOLATIONS_KEY = "constraint_violations"
 
@@ -280,7 +280,7 @@ def make_networks(cfg: CaTPPOConfig, observation_size: int, action_size: int):
 class Learner:
     """The PPO learner of CaT-PPO: Brax's PPO networks, Adam, and one training step's learning from collected data.
 
-    Shared by :func:`train` (data from a jitted Brax rollout) and ``baselines.cat.host_ppo`` (data from a host-side
+    Shared by :func:`train` (data from a jitted Brax rollout) and ``cacto_algo.cat.host_ppo`` (data from a host-side
     vector env): both hand :meth:`learn` a Transition of [unrolls, T, ...] rows, so both learn alike.
     """
 
