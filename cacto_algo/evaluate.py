@@ -102,7 +102,7 @@ def hard_region_grid(task: Task, params: Params | None = None, seed: int = 0, at
     return EvalGrid(x0s=np.asarray(states)[feasible], points=points[feasible], skipped_points=points[~feasible])
 
 
-# ---- warm starts from a policy, and the TO costs they lead to ----------------------------------------------
+# ---- the closed-loop rollout of a policy, and the TO costs it leads to ----------------------------------------
 
 Policy = Callable[[jax.Array], jax.Array]  # a batch of observations [B, obs_dim] -> actions [B, m] in [-1, 1]
 
@@ -115,25 +115,55 @@ def default_config(task: Task, **overrides) -> ILQRConfig:
     return ILQRConfig.for_task(task.id, warm_start="naive", **overrides)
 
 
-@functools.partial(jax.jit, static_argnames=("task",))
-def _policy_rollout(task: Task, policy: Partial, params: Params, x0s: jax.Array) -> jax.Array:
-    """Closed-loop rollout of ``policy`` from x0s [B, n]; the physical controls [B, T, m]."""
-    observe = jax.vmap(task.observation, in_axes=(0, None))
-    to_control = jax.vmap(lambda a: functional.action_to_control(task, params, a))
-    step = jax.vmap(task.dynamics, in_axes=(0, 0, None))
+def _to_controls(task: Task, params: Params, actions: jax.Array, dtype) -> jax.Array:
+    """Actions [B, m] -> physical controls [B, m] in ``dtype``: clipped to the action space [-1, 1], then mapped."""
+    actions = jnp.clip(jnp.asarray(actions, dtype), -1.0, 1.0)
+    return jax.vmap(lambda a: functional.action_to_control(task, params, a))(actions).astype(dtype)
 
+
+def _observe(task: Task, params: Params, xs: jax.Array) -> jax.Array:
+    return jax.vmap(task.observation, in_axes=(0, None))(xs, params)
+
+
+def _step(task: Task, params: Params, xs: jax.Array, us: jax.Array) -> jax.Array:
+    # non-finite states are carried on (no clamping): iLQR marks those problems failed
+    return jax.vmap(task.dynamics, in_axes=(0, 0, None))(xs, us, params)
+
+
+def policy_controls(task: Task, params: Params, policy: Policy) -> Callable[[jax.Array], jax.Array]:
+    """The policy as a feedback law in physical units: one step of :func:`policy_rollout`.
+
+    Args:
+      task: any cacto task.
+      params: its parameters (closed over, as ``policy``: each call of this function compiles once).
+      policy: a JAX policy, observations [B, obs_dim] -> actions [B, m] (jittable).
+
+    Returns:
+      A jitted function, states [B, n] -> physical controls [B, m]:
+      u = functional.action_to_control(clip(policy(task.observation(x)), -1, 1)), in the states' dtype.
+    """
+    return jax.jit(lambda xs: _to_controls(task, params, policy(_observe(task, params, xs)), xs.dtype))
+
+
+@functools.partial(jax.jit, static_argnames=("task",))
+def _rollout_scan(task: Task, policy: Partial, params: Params, x0s: jax.Array) -> jax.Array:
     def body(xs, _):
-        actions = jnp.clip(jnp.asarray(policy(observe(xs, params)), xs.dtype), -1.0, 1.0)
-        us = to_control(actions).astype(xs.dtype)
-        # non-finite states are carried on (no clamping): iLQR marks those problems failed
-        return step(xs, us, params), us
+        us = _to_controls(task, params, policy(_observe(task, params, xs)), xs.dtype)
+        return _step(task, params, xs, us), us
 
     _, us = jax.lax.scan(body, x0s, None, length=task.horizon)
     return jnp.swapaxes(us, 0, 1)
 
 
-def _as_partial(policy) -> Partial:
-    return policy if isinstance(policy, Partial) else Partial(policy)
+@functools.partial(jax.jit, static_argnames=("task",))
+def _host_observe(task: Task, params: Params, xs: jax.Array) -> jax.Array:
+    return _observe(task, params, xs)
+
+
+@functools.partial(jax.jit, static_argnames=("task",))
+def _host_advance(task: Task, params: Params, xs: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
+    us = _to_controls(task, params, actions, xs.dtype)
+    return _step(task, params, xs, us), us
 
 
 def _floating(x0s) -> jax.Array:
@@ -141,27 +171,46 @@ def _floating(x0s) -> jax.Array:
     return x0s if jnp.issubdtype(x0s.dtype, jnp.floating) else x0s.astype(jnp.float32)
 
 
-def policy_warm_starts(task: Task, policy: Policy, x0s, params: Params | None = None) -> jax.Array:
-    """The warm starts a policy gives: its closed-loop rollout from each start state.
+def policy_rollout(task: Task, policy, x0s, params: Params | None = None, *, host: bool = False):
+    """The closed-loop rollout of a policy from each start state: the warm starts it gives TO.
 
     obs_k = task.observation(x_k), a_k = clip(policy(obs_k), -1, 1) (the Gymnasium action space),
     u_k = functional.action_to_control(a_k), x_{k+1} = task.dynamics(x_k, u_k), k = 0..T-1.
 
     Args:
       task: any cacto task (static under jit).
-      policy: maps a batch of observations [B, obs_dim] to actions [B, m]. Pass a ``jax.tree_util.Partial``
-        (e.g. ``Partial(actor_apply, actor_params)``): its function is static and its arguments are traced
-        leaves, so calling again with new parameters of the same shapes reuses the compiled rollout. Any other
-        callable is wrapped in ``Partial(policy)`` (compiled once per distinct callable).
-      x0s: start states [B, n]; their dtype is the working precision.
+      policy: maps a batch of observations [B, obs_dim] to actions [B, m]. A JAX policy (``host=False``) is
+        rolled out in one jitted scan: pass a ``jax.tree_util.Partial`` (e.g. ``Partial(actor_apply,
+        actor_params)``), whose function is static and whose arguments are traced leaves, so calling again with
+        new parameters of the same shapes reuses the compiled rollout; any other jittable callable is wrapped
+        in ``Partial(policy)`` (compiled once per distinct callable). A host policy (``host=True``, e.g. a
+        ``baselines.api.Policy``) takes and returns numpy arrays and is called once per step (T calls of a
+        [B, obs_dim] float32 batch).
+      x0s: start states [B, n]; on the JAX path their dtype is the working precision (integers become
+        float32); the host path works in float32.
       params: task params (default ``task.default_params()``).
+      host: whether ``policy`` is a host callable rather than a JAX one.
 
     Returns:
-      The physical controls [B, T, m]. A rollout that diverges is carried on (non-finite controls and
-      states): iLQR then marks that problem failed.
+      The physical controls [B, T, m]: a jax.Array on the JAX path, a numpy array on the host path. A rollout
+      that diverges is carried on (non-finite controls and states): iLQR then marks that problem failed.
     """
     params = task.default_params() if params is None else params
-    return _policy_rollout(task, _as_partial(policy), params, _floating(x0s))
+    if not host:
+        policy = policy if isinstance(policy, Partial) else Partial(policy)
+        return _rollout_scan(task, policy, params, _floating(x0s))
+    xs, controls = jnp.asarray(x0s, jnp.float32), []
+    for _ in range(task.horizon):
+        obs = np.asarray(_host_observe(task, params, xs), np.float32)
+        actions = np.asarray(policy(obs), np.float32).reshape(obs.shape[0], task.control_dim)
+        xs, us = _host_advance(task, params, xs, jnp.asarray(actions))
+        controls.append(np.asarray(us))
+    return np.stack(controls, axis=1)
+
+
+def policy_warm_starts(task: Task, policy: Policy, x0s, params: Params | None = None) -> jax.Array:
+    """Deprecated: ``policy_rollout(task, policy, x0s, params)`` (the JAX path), kept until its callers move."""
+    return policy_rollout(task, policy, x0s, params)
 
 
 @functools.partial(jax.jit, static_argnames=("task",))
@@ -243,13 +292,13 @@ def warmstart_costs(
 
     Args:
       task: any cacto task.
-      policy: see :func:`policy_warm_starts` (pass a ``Partial`` to avoid recompiling the rollout).
+      policy: a JAX policy, see :func:`policy_rollout` (pass a ``Partial`` to avoid recompiling the rollout).
       x0s: start states [K, n], e.g. ``hard_region_grid(task).x0s``.
       params: task params (default ``task.default_params()``).
       config: iLQR settings; default :func:`default_config`.
     """
     start = time.perf_counter()
-    us_init = policy_warm_starts(task, policy, x0s, params)
+    us_init = policy_rollout(task, policy, x0s, params)
     result = solve_from_warm_starts(task, x0s, us_init, params, config)
     return dataclasses.replace(result, seconds=time.perf_counter() - start)
 
@@ -389,7 +438,7 @@ def evaluate_provider(
 
     Args:
       task: a navigation task with 2-D controls (default params).
-      provider: a policy (see :func:`policy_warm_starts`), warm starts [K, T, m] on the grid, or None (naive).
+      provider: a JAX policy (see :func:`policy_rollout`), warm starts [K, T, m] on the grid, or None (naive).
       reference: default ``load_reference(task.id)``.
       config: iLQR settings of the provider's solve (default :func:`default_config`, as the rows).
     """

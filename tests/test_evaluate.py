@@ -119,28 +119,36 @@ def _linear_policy(gain, obs):
     return obs[:, :2] @ gain  # actions beyond [-1, 1] get clipped
 
 
-def test_policy_warm_starts_is_the_closed_loop_rollout():
+def test_policy_rollout_is_the_closed_loop_rollout():
     task = cacto_envs.make_task("CactoPointMass-v0")
     params = task.default_params()
     x0s = jnp.asarray(hard_region_grid(task).x0s[:3])
     constant = lambda obs: jnp.tile(jnp.asarray([0.3, -0.7]), (obs.shape[0], 1))  # noqa: E731
-    us = evaluate.policy_warm_starts(task, constant, x0s)
+    us = evaluate.policy_rollout(task, constant, x0s)
     assert us.shape == (3, task.horizon, 2)
     np.testing.assert_allclose(us, np.broadcast_to([0.6, -1.4], us.shape), rtol=1e-6)
     gain = jnp.asarray([[-0.2, 0.05], [0.1, -0.3]])
-    us = evaluate.policy_warm_starts(task, Partial(_linear_policy, gain), x0s)
+    us = evaluate.policy_rollout(task, Partial(_linear_policy, gain), x0s)
     for b in range(3):
         np.testing.assert_allclose(us[b], _hand_rollout(task, params, Partial(_linear_policy, gain), x0s[b]), atol=1e-5)
+    # the first step is the feedback law of policy_controls
+    first = evaluate.policy_controls(task, params, Partial(_linear_policy, gain))(x0s)
+    np.testing.assert_array_equal(first, us[:, 0])
+    # a host policy (numpy in, numpy out) called once per step gives the same rollout
+    host = evaluate.policy_rollout(task, lambda obs: obs[:, :2] @ np.asarray(gain), x0s, host=True)
+    assert isinstance(host, np.ndarray) and host.shape == us.shape
+    np.testing.assert_allclose(host, us, atol=1e-5)
 
 
-def test_policy_warm_starts_no_recompile_for_new_params():
+def test_policy_rollout_no_recompile_for_new_params(caplog):
     task = cacto_envs.make_task("CactoSingleIntegrator-v0")
     x0s = jnp.asarray(hard_region_grid(task).x0s[:4])
     gain = jnp.asarray([[-0.2, 0.05], [0.1, -0.3]])
-    first = evaluate.policy_warm_starts(task, Partial(_linear_policy, gain), x0s)
-    size = evaluate._policy_rollout._cache_size()
-    second = evaluate.policy_warm_starts(task, Partial(_linear_policy, 2.0 * gain), x0s)
-    assert evaluate._policy_rollout._cache_size() == size
+    first = evaluate.policy_rollout(task, Partial(_linear_policy, gain), x0s)
+    new_gain = 2.0 * gain
+    with jax.log_compiles(), caplog.at_level("DEBUG"):
+        second = evaluate.policy_rollout(task, Partial(_linear_policy, new_gain), x0s)
+    assert not [r.getMessage() for r in caplog.records if "ompil" in r.getMessage()]
     assert not np.allclose(first, second)
 
 
