@@ -10,6 +10,9 @@ theme:
 # docs/make_renders.py regenerates the PNGs; it is not a page
 exclude_docs: |
   *.py
+markdown_extensions:
+  - toc:
+      permalink: true
 validation:
   links:
     not_found: warn
