@@ -17,6 +17,8 @@ or thigh on the floor, upside down). Next to it, for the policy alone, the same 
 LIPM (outcomes.walk): what the hierarchy would reach if the tracker followed every phase perfectly.
 Also the touch-down foot-placement errors (|planned foothold - foot xy| when a foot's contact begins).
 
+The controllers, the episodes and their summary are the library's (cacto_algo.aliengo: controllers, episodes;
+the tracker from tracker_runs.load_policy); this script parses, calls them and writes the results and plots.
 Writes benchmarks/results/aliengo_hierarchy_cpu.json and benchmarks/results/plots/aliengo_hierarchy/
 (paths.png: the trunk paths of the first rooms per controller; episode.gif: the episode the video shows -- the
 first success of the controller with the most, else the one that lasted longest).
@@ -28,92 +30,18 @@ import argparse
 import json
 import platform
 import sys
-import time
 from pathlib import Path
 
 import jax
 import jax.numpy as jnp
 import numpy as np
-from tqdm import tqdm
 
-from benchmarks.aliengo_planner import _policy_controls
-from benchmarks.aliengo_tracking import load_policy
-from cacto_algo import evaluate, training
-from cacto_algo.config import ILQRConfig
-from cacto_algo.trajopt import solve_batch
-from cacto_envs import functional
+from cacto_algo import training
+from cacto_algo.aliengo import episodes, tracker_runs
+from cacto_algo.aliengo.controllers import CONTROLLERS, POLICY_ALONE, env_controller, high_level_controllers
 from cacto_envs.tasks.aliengo import hierarchy, outcomes
 
 RESULTS = Path(__file__).resolve().parent / "results"
-CONTROLLERS = ("policy alone", "policy-warm-started TO", "naive TO")
-
-
-def high_level_controllers(task, params, policy) -> dict:
-    """name -> (env observation [n + 1] -> Gymnasium action [m]) of the three controllers (module docstring)."""
-    budget = ILQRConfig.for_task(task.id, warm_start="naive")
-    to_action = jax.jit(lambda u: functional.control_to_action(task, params, u))
-    act = _policy_controls(task, params, policy)
-
-    def policy_alone(obs):
-        return np.asarray(to_action(act(jnp.asarray(obs[None, :-1]))[0]))
-
-    def trajopt(warm_from_policy: bool):
-        def controller(obs):
-            xs = jnp.asarray(obs[None, :-1])
-            us_init = evaluate.policy_warm_starts(task, policy, xs, params) if warm_from_policy else None
-            solution = solve_batch(task, xs, us_init, params=params, config=budget)
-            return np.asarray(to_action(solution.us[0, 0]))
-
-        return controller
-
-    return {"policy alone": policy_alone, "policy-warm-started TO": trajopt(True), "naive TO": trajopt(False)}
-
-
-def run_episode(env, controller, x0, record: bool = False) -> dict:
-    """One episode from planner state x0; the trunk's path, the outcome, the touch-down errors (and the frames)."""
-    obs, _ = env.reset(seed=0, options={"planner_state": x0})
-    path, errors, tracking_rewards = [env.tracker.data.qpos[0:2].copy()], [], []
-    frames = env.render() if record else []
-    start = time.perf_counter()
-    while True:
-        obs, _, terminated, truncated, info = env.step(controller(obs))
-        path.append(env.tracker.data.qpos[0:2].copy())
-        errors.extend(info["touchdown_errors"].tolist())
-        tracking_rewards.append(info["tracking_reward"])
-        if record:
-            frames.extend(env.render())
-        if terminated or truncated:
-            break
-    return {
-        "success": bool(info["success"]),
-        "collided": bool(info["collided"]),
-        "fell": bool(info["fell"]),
-        "phases": int(info["phase"]),
-        "final_distance": float(info["distance"]),
-        "seconds": time.perf_counter() - start,
-        "mean_tracking_reward": float(np.mean(tracking_rewards)),
-        "_path": np.asarray(path),
-        "_touchdown_errors": errors,
-        "_frames": frames,
-    }
-
-
-def summary(episodes: list[dict]) -> dict:
-    errors = np.asarray([e for ep in episodes for e in ep["_touchdown_errors"]])
-    quantiles = (0.1, 0.25, 0.5, 0.75, 0.9)
-    return {
-        "success_rate": float(np.mean([ep["success"] for ep in episodes])),
-        "collision_rate": float(np.mean([ep["collided"] for ep in episodes])),
-        "fall_rate": float(np.mean([ep["fell"] for ep in episodes])),
-        "mean_phases": float(np.mean([ep["phases"] for ep in episodes])),
-        "median_final_distance": float(np.median([ep["final_distance"] for ep in episodes])),
-        "mean_tracking_reward": float(np.mean([ep["mean_tracking_reward"] for ep in episodes])),
-        "touchdowns": int(errors.size),
-        "touchdown_error_quantiles": {str(q): float(np.quantile(errors, q)) for q in quantiles} if errors.size else {},
-        "touchdown_fraction_under_5cm": float(np.mean(errors < 0.05)) if errors.size else None,
-        "seconds": float(sum(ep["seconds"] for ep in episodes)),
-        "n": len(episodes),
-    }
 
 
 def plot_paths(task, params, rooms, rows: dict, path: Path, n_rooms: int = 6) -> None:
@@ -132,8 +60,8 @@ def plot_paths(task, params, rooms, rows: dict, path: Path, n_rooms: int = 6) ->
         ax.add_patch(Rectangle((xm, ym), xp - xm, yp - ym, fill=False, linewidth=2, edgecolor="0.4"))
         ax.add_patch(Circle(np.asarray(s.obstacle), 0.5, color="tab:red", alpha=0.3))
         ax.plot(*np.asarray(s.target), marker="*", color="black", markersize=10)
-        for name, episodes in rows.items():
-            ep = episodes[i]
+        for name, eps in rows.items():
+            ep = eps[i]
             ax.plot(*ep["_path"].T, color=colors[name], linewidth=1.2, label=name)
             end = "o" if ep["success"] else ("x" if ep["fell"] else "s")
             ax.plot(*ep["_path"][-1], marker=end, color=colors[name])
@@ -169,26 +97,17 @@ def main(argv: list[str] | None = None) -> int:
     result = training.load_run(Path(args.planner_run))
     if result.task_id != hierarchy.PLANNER_ID:
         parser.error(f"--planner-run trained {result.task_id}; the hierarchy plans with {hierarchy.PLANNER_ID}")
-    tracking_policy = load_policy(args.tracking_run)
+    tracking_policy = tracker_runs.load_policy(args.tracking_run)
     config = hierarchy.HierarchyConfig(max_phases=args.phases, size=tuple(args.video_size), render_every=2)
     env = hierarchy.AlienGoHierarchyEnv(tracking_policy=tracking_policy, config=config)
     task, params = env.task, env.params
-    policy = result.policy()
     rooms = outcomes.evaluation_rooms(task, params, args.episodes)
-    controllers = high_level_controllers(task, params, policy)
-    rows = {}
-    bar = tqdm(total=len(args.controllers) * args.episodes, desc="episodes", file=sys.stderr, disable=args.no_progress)
-    for name in args.controllers:
-        rows[name] = []
-        for x0 in rooms:
-            rows[name].append(run_episode(env, controllers[name], x0))
-            bar.update()
-    bar.close()
-
+    controllers = high_level_controllers(task, params, result.policy())
+    agents = {name: env_controller(task, params, controllers[name]) for name in CONTROLLERS}
+    chosen_agents = {name: agents[name] for name in args.controllers}
+    rows = episodes.run_episodes(env, chosen_agents, rooms, progress=not args.no_progress)
     # the policy alone on the planner's own LIPM, the same rooms and phases (a perfect tracker)
-    act = _policy_controls(task, params, policy)
-    xs, us = outcomes.walk(task, params, rooms, lambda window, j: act(window), args.phases)
-    model = outcomes.outcome(task, params, xs, us).summary()
+    model = episodes.perfect_tracking(task, params, controllers[POLICY_ALONE], rooms, args.phases)
 
     plots = Path(args.plots)
     plot_paths(task, params, rooms, rows, plots / "paths.png")
@@ -198,7 +117,7 @@ def main(argv: list[str] | None = None) -> int:
     video_env = hierarchy.AlienGoHierarchyEnv(
         tracking_policy=tracking_policy, config=config, render_mode="rgb_array_list"
     )
-    replay = run_episode(video_env, controllers[best], rooms[chosen], record=True)
+    replay = episodes.run_episode(video_env, agents[best], rooms[chosen], record=True)
     video_env.close()
     video = hierarchy.write_video(
         plots / "episode.gif", replay["_frames"][::4], fps=video_env.metadata["render_fps"] // 4
@@ -216,9 +135,9 @@ def main(argv: list[str] | None = None) -> int:
         "phases": args.phases,
         "eval_seed": outcomes.EVAL_SEED,
         "tolerance_m": config.tolerance,
-        "hierarchy": {name: summary(episodes) for name, episodes in rows.items()},
+        "hierarchy": {name: episodes.summary(eps) for name, eps in rows.items()},
         "policy alone on the LIPM (perfect tracking)": model,
-        "episodes_detail": {name: _strip(episodes) for name, episodes in rows.items()},
+        "episodes_detail": {name: _strip(eps) for name, eps in rows.items()},
         "video": {"file": str(video.name), "controller": best, "room": chosen, "success": replay["success"]},
         "machine": {"platform": platform.platform(), "processor": platform.processor(), "devices": str(jax.devices())},
     }

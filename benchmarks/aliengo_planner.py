@@ -17,6 +17,8 @@ seed's draw; ``--eval-seed`` draws another set):
     converged policy: the first evaluation whose policy-alone cost is within 5% of the way from the naive TO
     cost to the run's best policy-alone cost.
 
+The measurements are the library's (cacto_algo.aliengo: planner_eval.plans, walks.planner_walks,
+planner_eval.training_curve); this script parses, calls them, and writes the results and the plots.
 Writes benchmarks/results/aliengo_planner_cpu.json and benchmarks/results/plots/aliengo_planner/ (plans.png,
 walks.png, training.png, walk.gif: the successful walk that starts farthest from the target, of the walker with
 the highest success rate).
@@ -32,113 +34,15 @@ import time
 from pathlib import Path
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-from tqdm import tqdm
 
 import cacto_envs
-from cacto_algo import evaluate, training
-from cacto_algo.config import ILQRConfig
-from cacto_algo.trajopt import solve_batch
-from cacto_envs import functional
+from cacto_algo import training
+from cacto_algo.aliengo.planner_eval import plans, training_curve
+from cacto_algo.aliengo.walks import planner_walks
 from cacto_envs.tasks.aliengo import outcomes
 
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-def _policy_controls(task, params, policy):
-    """states [B, n] -> the policy's physical controls [B, m] (the Gymnasium action map of its clipped output)."""
-    observe = jax.vmap(task.observation, in_axes=(0, None))
-    to_control = jax.vmap(lambda a: functional.action_to_control(task, params, a))
-    return jax.jit(lambda xs: to_control(jnp.clip(policy(observe(xs, params)), -1.0, 1.0)))
-
-
-def plans(task, params, policy, x0s) -> dict:
-    """The 10-phase plans of naive TO, policy-warm-started TO and the policy alone, with their outcomes."""
-    config = evaluate.default_config(task)
-    naive = evaluate.solve_from_warm_starts(task, x0s, None, params, config=config)
-    warm = evaluate.warmstart_costs(task, policy, x0s, params, config=config)
-    us_policy = np.asarray(evaluate.policy_warm_starts(task, policy, x0s, params))
-    xs_policy = np.asarray(jax.vmap(lambda x0, us: functional.rollout(task, params, x0, us))(x0s, us_policy))
-    rows = {}
-    for name, xs, us, cost in (
-        ("naive TO", naive.xs, naive.us, naive.cost),
-        ("policy-warm-started TO", warm.xs, warm.us, warm.cost),
-        ("policy alone", xs_policy, us_policy, warm.warm_start_cost),
-    ):
-        o = outcomes.outcome(task, params, xs, us)
-        rows[name] = {"mean_cost": float(np.mean(cost)), "median_cost": float(np.median(cost)), **o.summary()}
-        rows[name]["_trajectories"] = (np.asarray(xs), np.asarray(us))
-        rows[name]["_costs"] = np.asarray(cost)
-    rows["policy-warm-started TO"]["better_than_naive_share"] = float(np.mean(warm.cost < naive.cost - 1e-3))
-    rows["naive TO"]["to_success_rate"] = float(np.mean(naive.success))
-    rows["policy-warm-started TO"]["to_success_rate"] = float(np.mean(warm.success))
-    return rows
-
-
-def walks(task, params, policy, x0s, phases: int, progress: bool = True) -> dict:
-    """Receding-horizon walks of the three planners (see the module docstring), scored."""
-    act = _policy_controls(task, params, policy)
-    budget = ILQRConfig.for_task(task.id, warm_start="naive")
-    bar = tqdm(total=3 * phases, desc="walks", file=sys.stderr, disable=not progress)
-
-    def policy_alone(xs, j):
-        bar.update()
-        return act(xs)
-
-    def mpc(warm_from_policy: bool):
-        def controller(xs, j):
-            us_init = evaluate.policy_warm_starts(task, policy, xs, params) if warm_from_policy else None
-            sol = solve_batch(task, xs, us_init, params=params, config=budget)
-            bar.update()
-            return sol.us[:, 0]
-
-        return controller
-
-    rows = {}
-    for name, controller in (
-        ("policy alone", policy_alone),
-        ("naive TO (MPC)", mpc(False)),
-        ("policy-warm-started TO (MPC)", mpc(True)),
-    ):
-        start = time.perf_counter()
-        xs, us = outcomes.walk(task, params, x0s, controller, phases)
-        o = outcomes.outcome(task, params, xs, us)
-        rows[name] = {
-            **o.summary(),
-            "seconds": time.perf_counter() - start,
-            "_trajectories": (xs, us),
-            "_success": o.success,
-        }
-    bar.close()
-    return rows
-
-
-def training_curve(run_dir: Path) -> dict:
-    """Wall time and evaluation costs per iteration of a run, and the time to a converged policy."""
-    rows = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line.strip()]
-    evals = [r for r in rows if r.get("eval")]
-    t = [r["wall_seconds"] for r in evals]
-    alone = [r["eval"]["policy"]["policy_alone_cost"] for r in evals]
-    to_cost = [r["eval"]["policy"]["mean_cost"] for r in evals]
-    naive = evals[-1]["eval"]["naive"]["mean_cost"] if evals else None
-    # a non-finite cost (a rollout that fell) is stored as null
-    finite = [a for a in alone if a is not None]
-    converged_at = None
-    if finite and naive is not None:
-        best = min(finite)
-        threshold = best + 0.05 * abs(naive - best)
-        converged_at = next(ti for ti, a in zip(t, alone) if a is not None and a <= threshold)
-    return {
-        "wall_seconds": t,
-        "updates": [r["updates"] for r in evals],
-        "policy_alone_cost": alone,
-        "policy_to_cost": to_cost,
-        "naive_to_cost": naive,
-        "seconds_to_converged_policy": converged_at,
-        "total_seconds": rows[-1]["wall_seconds"] if rows else None,
-        "total_updates": rows[-1]["updates"] if rows else None,
-    }
 
 
 def _plots(task, params, plan_rows, walk_rows, curve, out: Path, n_rooms: int = 6) -> None:
@@ -251,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     x0s = outcomes.evaluation_rooms(task, params, args.rooms, seed=args.eval_seed)
     start = time.perf_counter()
     plan_rows = plans(task, params, policy, x0s)
-    walk_rows = walks(task, params, policy, x0s, args.walk_phases, progress=not args.no_progress)
+    walk_rows = planner_walks(task, params, policy, x0s, args.walk_phases, progress=not args.no_progress)
     curve = training_curve(run_dir)
     _plots(task, params, plan_rows, walk_rows, curve, Path(args.plots))
     report = {

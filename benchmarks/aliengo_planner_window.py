@@ -8,8 +8,10 @@ with naive MPC (iLQR from standing still at every phase, the task's calibrated n
 ``--horizon`` phases per window, and scores the walks as ``benchmarks.aliengo_planner`` does. No learning is
 involved: it measures what the planning problem itself gives when solved from scratch at every phase.
 
-Writes ``benchmarks/results/aliengo_planner_window_<task>_h<H>_cpu.json`` (the summary, the per-room successes, the
-time and the machine).
+The walks are ``cacto_algo.aliengo.walks.window_walks`` (the planner's MPC controller with a ``horizon``-phase
+window); this script parses, calls it and writes the result,
+``benchmarks/results/aliengo_planner_window_<task>_h<H>_cpu.json`` (the summary, the per-room successes, the time
+and the machine).
 """
 
 from __future__ import annotations
@@ -18,53 +20,15 @@ import argparse
 import json
 import platform
 import sys
-import time
 from pathlib import Path
 
 import jax
-from tqdm import tqdm
 
-import cacto_envs
-from cacto_algo.config import ILQRConfig
+from cacto_algo.aliengo.walks import window_walks
 from cacto_algo.provenance import provenance
-from cacto_algo.trajopt import solve_batch
 from cacto_envs.tasks.aliengo import outcomes
 
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-def naive_mpc_walks(task_id: str, horizon: int, rooms: int, phases: int, progress: bool = True) -> dict:
-    """60-phase (``phases``) naive-MPC walks with ``horizon``-phase windows on the evaluation rooms, scored."""
-    task = cacto_envs.make_task(task_id, horizon=horizon)
-    params = task.default_params()
-    x0s = outcomes.evaluation_rooms(task, params, rooms)
-    budget = ILQRConfig.for_task(task.id, warm_start="naive")
-    bar = tqdm(total=phases, desc=f"naive MPC, {horizon}-phase windows", file=sys.stderr, disable=not progress)
-    solved = []
-
-    def controller(xs, j):
-        sol = solve_batch(task, xs, None, params=params, config=budget)
-        solved.append(float(sol.success.mean()))
-        bar.update()
-        return sol.us[:, 0]
-
-    start = time.perf_counter()
-    xs, us = outcomes.walk(task, params, x0s, controller, phases)
-    bar.close()
-    o = outcomes.outcome(task, params, xs, us)
-    return {
-        "task": task.id,
-        "horizon": horizon,
-        "rooms": rooms,
-        "eval_seed": outcomes.EVAL_SEED,
-        "walk_phases": phases,
-        "tolerance_m": outcomes.TOLERANCE,
-        "ilqr_max_iter": budget.max_iter,
-        "to_success_rate": sum(solved) / len(solved),
-        "naive MPC": o.summary(),
-        "per_room_success": o.success.tolist(),
-        "seconds": time.perf_counter() - start,
-    }
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -78,7 +42,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.horizon < 1 or args.rooms < 1 or args.walk_phases < 1:
         parser.error("--horizon, --rooms and --walk-phases must be positive")
-    report = naive_mpc_walks(args.task, args.horizon, args.rooms, args.walk_phases, progress=not args.no_progress)
+    report = window_walks(args.task, args.horizon, args.rooms, args.walk_phases, progress=not args.no_progress)
     report["machine"] = {"platform": platform.platform(), "devices": str(jax.devices())}
     report["provenance"] = provenance()
     out = Path(args.out or RESULTS / f"aliengo_planner_window_{args.task}_h{args.horizon}_cpu.json")

@@ -155,7 +155,7 @@ def test_host_transitions_follow_brax_auto_reset_semantics(monkeypatch):
 
 @pytest.mark.slow  # ~8 s: two tiny CaT-PPO trainings (their compiles); the default run is near its 10-minute budget
 def test_host_ppo_trains_and_resumes_on_the_vector_env():
-    from benchmarks.aliengo_tracking import cat_spec
+    from cacto_algo.aliengo.tracker import cat_spec
 
     env = AlienGoTrackingVectorEnv(2)
     cfg = _tiny_config(2, num_timesteps=12)  # two training steps of 6 env steps

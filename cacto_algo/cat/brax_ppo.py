@@ -367,6 +367,28 @@ class Learner:
         ), metrics
 
 
+def wrap_env(env: brax_envs.Env, spec: core.CaTSpec, config: CaTPPOConfig) -> CaTBraxWrapper:
+    """The batched env :func:`train` steps: ``brax.envs.training.wrap`` (vmap, ``episode_length``, auto-reset)
+    under :class:`CaTBraxWrapper`."""
+    return CaTBraxWrapper(brax_envs.training.wrap(env, episode_length=config.episode_length), spec)
+
+
+def snapshot_template(env: brax_envs.Env, spec: core.CaTSpec, config: CaTPPOConfig) -> CaTPPOSnapshot:
+    """A snapshot with the structure, shapes and dtypes of :func:`train`'s snapshots under (env, spec, config),
+    its arrays zero and ``env_steps`` 0: the template a saved snapshot's arrays load into
+    (``cacto_algo.checkpoint.load(path, tuple(template[:3]))``). Traced, not run: nothing is compiled."""
+    learner = Learner(config, env.observation_size, env.action_size)
+    wrapped = wrap_env(env, spec, config)
+
+    def initial(key):
+        key, key_env, key_policy, key_value = jax.random.split(key, 4)
+        return learner.init(key_policy, key_value), wrapped.reset(jax.random.split(key_env, config.num_envs)), key
+
+    shapes = jax.eval_shape(initial, jax.random.PRNGKey(0))
+    training_state, env_state, key = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+    return CaTPPOSnapshot(training_state, env_state, key, 0)
+
+
 def train(
     env: brax_envs.Env,
     spec: core.CaTSpec,
@@ -399,7 +421,7 @@ def train(
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
         raise ValueError(f"seed must be an int in [0, 2**32), got {seed!r}")
     cfg = config
-    wrapped = CaTBraxWrapper(brax_envs.training.wrap(env, episode_length=cfg.episode_length), spec)
+    wrapped = wrap_env(env, spec, cfg)
     key = jax.random.PRNGKey(int(seed))
     key, key_env, key_policy, key_value = jax.random.split(key, 4)
     env_state = jax.jit(wrapped.reset)(jax.random.split(key_env, cfg.num_envs))
@@ -474,5 +496,7 @@ __all__ = [
     "TrainingState",
     "cat_ppo_loss",
     "make_networks",
+    "snapshot_template",
     "train",
+    "wrap_env",
 ]

@@ -54,7 +54,7 @@ import jax.numpy as jnp
 import numpy as np
 from flax import struct
 
-#: The default maximum termination probability of each kind (the issue's and the paper's values).
+#: The default maximum termination probability of each kind (the CaT paper's values).
 DEFAULT_MAX_P = {"soft": 0.25, "hard": 1.0}
 #: The decay of the running maximum (the paper's tau).
 DEFAULT_DECAY = 0.95

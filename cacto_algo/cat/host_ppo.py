@@ -46,6 +46,23 @@ class HostSnapshot(NamedTuple):
     env_steps: int
 
 
+def snapshot_template(
+    observation_size: int, action_size: int, spec: core.CaTSpec, config: CaTPPOConfig
+) -> HostSnapshot:
+    """A snapshot with the structure, shapes and dtypes of :func:`train`'s snapshots for an env of these sizes,
+    its arrays zero and ``env_steps`` 0: the template a saved snapshot's arrays load into
+    (``cacto_algo.checkpoint.load(path, tuple(template[:3]))``). Traced, not run: nothing is compiled."""
+    learner = Learner(config, observation_size, action_size)
+
+    def initial(key):
+        key, _, key_policy, key_value = jax.random.split(key, 4)
+        return learner.init(key_policy, key_value), core.init(spec), key
+
+    shapes = jax.eval_shape(initial, jax.random.PRNGKey(0))
+    training_state, cat, key = jax.tree_util.tree_map(lambda s: np.zeros(s.shape, s.dtype), shapes)
+    return HostSnapshot(training_state, cat, key, 0)
+
+
 def _check_env(env, spec: core.CaTSpec, cfg: CaTPPOConfig) -> None:
     if getattr(env, "num_envs", None) != cfg.num_envs:
         raise ValueError(f"the env has {getattr(env, 'num_envs', None)} envs, the config num_envs={cfg.num_envs}")
@@ -154,4 +171,4 @@ def train(
     return CaTPPOResult(learner.make_policy, params, metrics, cat, env_steps, initial)
 
 
-__all__ = ["HostSnapshot", "train"]
+__all__ = ["HostSnapshot", "snapshot_template", "train"]

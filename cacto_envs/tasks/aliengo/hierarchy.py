@@ -35,7 +35,7 @@ The room exists only in the planner's geometry: the walls, the obstacle and the 
 never simulated (MuJoCo's floor is flat and empty); collisions are the planner's test.
 
 The tracking policy: any callable observation [69] float32 -> action [12] (for CactoAlienGoTracking-v0; e.g. a
-CaT-PPO policy, benchmarks/aliengo_tracking.load_policy). Without one (None) the action is zero: the joints hold
+CaT-PPO policy, cacto_algo.aliengo.load_policy). Without one (None) the action is zero: the joints hold
 the home pose and the robot stands without stepping -- a baseline, not a walker.
 
 Rendering (``render_mode``): "rgb_array" (the current picture) or "rgb_array_list" (a picture every

@@ -1,9 +1,10 @@
-"""The AlienGO tracking task's one definition (work in progress: not registered; the envs are in tracking_env.py).
+"""The AlienGO tracking task's one definition; its envs are in tracking_env.py (registered as CactoAlienGoTracking-v0).
 
-CactoAlienGoTracking-v0 will be the low-level task of the hierarchy: the robot trots with alternating diagonal
-pairs, following a trot plan (trot_plan.py: footholds, base targets, phase durations). This module is its maths,
-as pure JAX functions of what the physics reports (``Readings``), so that a Gymnasium env stepping MuJoCo (calling
-them jitted on NumPy readings) and a Brax env stepping MJX (calling them inside its jitted step) share every line.
+CactoAlienGoTracking-v0 is the low-level task of the hierarchy (CactoAlienGo-v0, hierarchy.py): the robot trots
+with alternating diagonal pairs, following a trot plan (trot_plan.py: footholds, base targets, phase durations).
+This module is its maths, as pure JAX functions of what the physics reports (``Readings``), so that a Gymnasium
+env stepping MuJoCo (calling them jitted on NumPy readings) and a Brax env stepping MJX (calling them inside its
+jitted step) share every line.
 
 Time and actions. The policy acts every ``control_dt`` = 0.02 s (10 physics steps of 0.002 s). An action
 a in [-1, 1]^12 (joint order = robot.JOINT_NAMES) sets joint targets q* = q_home + action_scale * a held by

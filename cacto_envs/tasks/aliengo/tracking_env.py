@@ -8,7 +8,7 @@ Two views of tracking.py's one definition, which differ only in who steps the ph
   the same ``tracking.evaluate`` inside its step.
 
 Both: reset puts the robot at the home keyframe at the origin and draws a plan with trot_plan.random_plan (the
-Gymnasium env also takes ``options={"plan": plan}``, which the hierarchy will use); a step holds the joint targets
+Gymnasium env also takes ``options={"plan": plan}``, which the hierarchy uses); a step holds the joint targets
 ``tracking.joint_targets(action)`` with ``robot.pd_torques`` for ``config.physics_steps`` physics steps (0.02 s),
 then evaluates. Actions live in [-1, 1]^12 (clipped). The episode ends as ``tracking.terminated`` says; a
 diverged state ends it with ``info["diverged"]`` and a zero observation (never NaN).

@@ -4,7 +4,8 @@
 the PD law over ``physics_steps`` physics steps, exactly what AlienGoTrackingEnv does) and evaluates all N with
 ONE vmapped, jitted call of ``tracking.evaluate`` -- the task's single definition. Env i is the Gymnasium
 ``AlienGoTrackingEnv`` seeded alike except that its plans come from this env's generator. On one CPU core MuJoCo's
-C physics is several times faster than MJX (benchmarks/aliengo_tracking.py --backend mujoco reports the rate).
+C physics is several times faster than MJX (``python -m benchmarks.aliengo_tracking --backend mujoco`` reports the
+rate).
 
 Autoreset: SAME_STEP (``metadata["autoreset_mode"]``). When env i's episode ends (``tracking.terminated``: a hard
 violation, the plan's end or a diverged state; or truncation after ``max_episode_steps``), the step returns the
