@@ -22,26 +22,39 @@ When ``run_dir`` is given, each checkpoint's policy is saved there first (``poli
 inspected or re-evaluated later with :meth:`Baseline.load_policy`.
 
 A policy is deterministic (the mean action of a stochastic policy) and host-side: numpy in, numpy out.
-:func:`policy_warm_starts` rolls any such policy out through the task's own dynamics (the same semantics as
-``cacto_algo.evaluate.policy_warm_starts``, which needs a JAX policy) to give TO its warm starts.
+``cacto_algo.evaluate.policy_rollout(task, policy, x0s, host=True)`` rolls any such policy out through the task's
+own dynamics to give TO its warm starts.
+
+A backend implements :meth:`Baseline.hyperparameters` and :meth:`Baseline.fit`; :meth:`Baseline.train` checks the
+arguments (one rule for every backend) and calls ``fit``.
 """
 
 from __future__ import annotations
 
 import abc
 import dataclasses
-import functools
 import math
 import os
 from collections.abc import Callable
 from pathlib import Path
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 
-from cacto_envs import functional
-from cacto_envs.task import Params, Task
+from cacto_algo.run import check_seed
+
+#: The discount of every baseline's row for the cacto tasks: gamma = 1 - 1/H, H the task's horizon (in the comments).
+#: The tasks' objective is the undiscounted sum of rewards over H steps ending in a true termination, with the time
+#: in the observation, so gamma = 1 would be unbiased, but its value targets span all H steps (high variance, slow
+#: bootstrapping); 1 - 1/H gives an effective horizon of one episode and keeps the last step at weight ~ e^-1.
+#: A task without a row keeps its library's default.
+EPISODE_DISCOUNT: dict[str, float] = {
+    "CactoToy1D-v0": 0.99,  # H = 100
+    "CactoSingleIntegrator-v0": 0.99,  # H = 100
+    "CactoManipulator-v0": 0.99,  # H = 100
+    "CactoPointMass-v0": 0.995,  # H = 200
+    "CactoDubinsCar-v0": 0.995,  # H = 200
+    "CactoReacher-v0": 0.996,  # H = 250
+}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -136,7 +149,6 @@ class Baseline(abc.ABC):
     def hyperparameters(self, task_id: str) -> dict:
         """The resolved hyperparameters for a task (the data table's row: library defaults, task overrides)."""
 
-    @abc.abstractmethod
     def train(
         self,
         task_id: str,
@@ -145,40 +157,46 @@ class Baseline(abc.ABC):
         callback: Callback | None = None,
         run_dir: str | os.PathLike | None = None,
     ) -> Policy:
-        """Train on ``task_id`` until the budget is spent; returns the final policy (see the module docstring)."""
+        """Train on ``task_id`` until the budget is spent; returns the final policy (see the module docstring).
+
+        Args:
+          task_id: a registered task id.
+          seed: an int in [0, 2**32) (``cacto_algo.run.check_seed``); what it seeds is the backend's (its
+            ``fit`` says).
+          budget: env steps and/or training wall seconds (the first reached ends training), and the checkpoints.
+          callback: ``callback(Checkpoint, Policy)`` at each checkpoint; returning True stops training there.
+          run_dir: when given, created, and each checkpoint's policy is saved there first (``policy_<env_steps>``).
+
+        Raises:
+          ValueError or gymnasium.error.NameNotFound: an unknown task id (as :meth:`hyperparameters` raises it);
+            a seed that breaks the seed rule.
+          TypeError: ``budget`` is not a :class:`Budget`, or ``callback`` is not callable.
+        """
+        hyperparameters = self.hyperparameters(task_id)
+        seed = check_seed(seed)
+        if not isinstance(budget, Budget):
+            raise TypeError(f"budget must be a baselines.api.Budget, got {type(budget).__name__}")
+        if callback is not None and not callable(callback):
+            raise TypeError(f"callback must be callable or None, got {type(callback).__name__}")
+        if run_dir is not None:
+            run_dir = Path(run_dir)
+            run_dir.mkdir(parents=True, exist_ok=True)
+        return self.fit(task_id, seed, budget, hyperparameters, callback, run_dir)
+
+    @abc.abstractmethod
+    def fit(
+        self, task_id: str, seed: int, budget: Budget, hyperparameters: dict, callback: Callback | None, run_dir
+    ) -> Policy:
+        """The backend's training run, called by :meth:`train` with checked arguments (call ``train``, not this).
+
+        Args:
+          task_id: a known task id.
+          seed: a valid seed (a Python int).
+          budget: a :class:`Budget`.
+          hyperparameters: ``self.hyperparameters(task_id)``.
+          callback: a callable or None.
+          run_dir: an existing directory (a Path) or None.
+        """
 
 
-# ---- warm starts from a host policy ----------------------------------------------------------------------------
-
-
-@functools.partial(jax.jit, static_argnames=("task",))
-def _observe(task: Task, params: Params, xs: jax.Array) -> jax.Array:
-    return jax.vmap(lambda x: task.observation(x, params))(xs)
-
-
-@functools.partial(jax.jit, static_argnames=("task",))
-def _advance(task: Task, params: Params, xs: jax.Array, actions: jax.Array) -> tuple[jax.Array, jax.Array]:
-    us = jax.vmap(lambda a: functional.action_to_control(task, params, a))(jnp.clip(actions, -1.0, 1.0))
-    return jax.vmap(lambda x, u: task.dynamics(x, u, params))(xs, us), us
-
-
-def policy_warm_starts(task: Task, policy: Policy | Callable, x0s, params: Params | None = None) -> np.ndarray:
-    """The physical controls [B, T, m] of a host policy's closed-loop rollout from each start state.
-
-    obs_k = task.observation(x_k), a_k = clip(policy(obs_k), -1, 1), u_k = action_to_control(a_k),
-    x_{k+1} = task.dynamics(x_k, u_k): the rollout of ``cacto_algo.evaluate.policy_warm_starts``, with the policy
-    called on the host once per step (T calls of a [B, obs_dim] batch).
-    """
-    params = task.default_params() if params is None else params
-    xs = jnp.asarray(x0s, jnp.float32)
-    act = policy.act if isinstance(policy, Policy) else policy
-    controls = []
-    for _ in range(task.horizon):
-        obs = np.asarray(_observe(task, params, xs), np.float32)
-        actions = np.asarray(act(obs), np.float32).reshape(obs.shape[0], task.control_dim)
-        xs, us = _advance(task, params, xs, jnp.asarray(actions))
-        controls.append(np.asarray(us))
-    return np.stack(controls, axis=1)
-
-
-__all__ = ["Budget", "Checkpoint", "Policy", "Callback", "Baseline", "policy_warm_starts"]
+__all__ = ["EPISODE_DISCOUNT", "Budget", "Checkpoint", "Policy", "Callback", "Baseline"]

@@ -27,7 +27,7 @@ epoch is one checkpoint interval of ``c = ceil((N - P) / (K * E))`` training ste
 
 Wall-time budgets. Brax always runs to ``num_timesteps``; a wall-time budget is enforced from ``progress_fn``:
 when the training time is past ``budget.wall_seconds`` the hook takes the final checkpoint and raises a private
-exception, which :meth:`BraxPPO.train` catches, returning that last policy. To check the clock often enough,
+exception, which :meth:`BraxPPO.fit` catches, returning that last policy. To check the clock often enough,
 epochs are then shorter, ``m = max(1, round(wall_check_env_steps / E))`` training steps (at most ``c``), and a
 checkpoint is taken at the first epoch end at or past each target (``budget.checkpoint_steps()`` with an env-step
 budget; ``i * wall_seconds / K`` with a wall-time budget alone, up to a cap of 2**40 env steps). An epoch end
@@ -77,12 +77,12 @@ from brax.training.agents.sac import networks as sac_networks
 from brax.training.agents.sac import train as sac_train
 
 import cacto_envs.adapters.brax  # noqa: F401  (registers every cacto task with brax.envs)
-from baselines.api import Baseline, Budget, Callback, Checkpoint, Policy
+from baselines.api import EPISODE_DISCOUNT, Baseline, Budget, Callback, Checkpoint, Policy
 from cacto_envs.registry import list_tasks, make_task
 
 
-def _cacto_ppo(horizon: int) -> dict:
-    """Our PPO row for a cacto task of ``horizon`` steps (see the comments in :data:`HYPERPARAMS`)."""
+def _cacto_ppo(task_id: str) -> dict:
+    """Our PPO row for a cacto task (see the comments in :data:`HYPERPARAMS`)."""
     return {
         "num_envs": 256,
         "batch_size": 256,
@@ -90,13 +90,13 @@ def _cacto_ppo(horizon: int) -> dict:
         "unroll_length": 20,
         "num_updates_per_batch": 4,
         "reward_scaling": 1.0,
-        "discounting": round(1.0 - 1.0 / horizon, 6),
+        "discounting": EPISODE_DISCOUNT[task_id],
     }
 
 
-def _cacto_sac(horizon: int) -> dict:
-    """Our SAC row for a cacto task of ``horizon`` steps (see the comments in :data:`HYPERPARAMS`)."""
-    return {"max_replay_size": 1_048_576, "discounting": round(1.0 - 1.0 / horizon, 6)}
+def _cacto_sac(task_id: str) -> dict:
+    """Our SAC row for a cacto task (see the comments in :data:`HYPERPARAMS`)."""
+    return {"max_replay_size": 1_048_576, "discounting": EPISODE_DISCOUNT[task_id]}
 
 
 #: The data table: per algorithm, ``"defaults"`` (Brax's published values) and per-task overrides. The resolved
@@ -105,7 +105,7 @@ def _cacto_sac(horizon: int) -> dict:
 #: ``make_sac_networks``); ``activation`` names a function of ``brax.training.networks.ACTIVATION``.
 #:
 #: Task rows, the choices that hold for every cacto task:
-#: - discounting = 1 - 1/H (H = the horizon: 0.995 for the 200-step point mass, 0.99 at 100 steps). The task's
+#: - discounting = 1 - 1/H (``baselines.api.EPISODE_DISCOUNT``; 0.995 for the 200-step point mass). The task's
 #:   objective is the undiscounted sum over H steps and the state carries t, so gamma = 1 is well posed; it was
 #:   not chosen because the SAC critic would then bootstrap an undiscounted 200-step sum and PPO's returns get
 #:   their highest variance. With 1 - 1/H the effective horizon 1/(1 - gamma) is the episode and the last step
@@ -148,12 +148,7 @@ HYPERPARAMS: dict[str, dict[str, dict]] = {
             # ours, not Brax's: env steps between hook calls when a wall-time budget is set (module docstring)
             "wall_check_env_steps": 81_920,
         },
-        "CactoPointMass-v0": _cacto_ppo(200),
-        "CactoDubinsCar-v0": _cacto_ppo(200),
-        "CactoSingleIntegrator-v0": _cacto_ppo(100),
-        "CactoToy1D-v0": _cacto_ppo(100),
-        "CactoManipulator-v0": _cacto_ppo(100),
-        "CactoReacher-v0": _cacto_ppo(250),
+        **{task_id: _cacto_ppo(task_id) for task_id in EPISODE_DISCOUNT},
     },
     "sac": {
         # MuJoCo Playground's Brax SAC config for the DM Control suite (google-deepmind/mujoco_playground,
@@ -179,17 +174,25 @@ HYPERPARAMS: dict[str, dict[str, dict]] = {
             # ours, not Brax's: env steps between hook calls when a wall-time budget is set (module docstring)
             "wall_check_env_steps": 16_384,
         },
-        "CactoPointMass-v0": _cacto_sac(200),
-        "CactoDubinsCar-v0": _cacto_sac(200),
-        "CactoSingleIntegrator-v0": _cacto_sac(100),
-        "CactoToy1D-v0": _cacto_sac(100),
-        "CactoManipulator-v0": _cacto_sac(100),
-        "CactoReacher-v0": _cacto_sac(250),
+        **{task_id: _cacto_sac(task_id) for task_id in EPISODE_DISCOUNT},
     },
 }
 
 #: Env steps a wall-time-only run may take at most (it is meant to stop on the clock first).
 _WALL_ONLY_STEP_CAP = 2**40
+
+#: the hyperparameters Brax's ``train`` takes as they are (the others: :meth:`_BraxBaseline._trainer_arguments`)
+_TRAINER_KEYS = {
+    "ppo": (
+        "episode_length", "num_envs", "batch_size", "num_minibatches", "unroll_length", "num_updates_per_batch",
+        "learning_rate", "entropy_cost", "discounting", "gae_lambda", "clipping_epsilon", "max_grad_norm",
+        "reward_scaling", "normalize_observations",
+    ),
+    "sac": (
+        "episode_length", "num_envs", "batch_size", "grad_updates_per_step", "learning_rate", "discounting", "tau",
+        "reward_scaling", "normalize_observations", "min_replay_size",
+    ),
+}  # fmt: skip
 
 _NETWORK_KEYS = {
     "ppo": ("policy_hidden_layer_sizes", "value_hidden_layer_sizes", "activation"),
@@ -290,7 +293,7 @@ class BraxPolicy(Policy):
         """This policy as a JAX function of a batch of observations, for jitted rollouts.
 
         Returns ``Partial(apply, params)``: ``apply`` is shared by every policy of the same architecture and the
-        parameters are its traced leaves, so ``cacto_algo.evaluate.policy_warm_starts`` compiles its rollout once
+        parameters are its traced leaves, so ``cacto_algo.evaluate.policy_rollout`` compiles its rollout once
         and reuses it for every checkpoint. ``apply(params, obs [B, obs_dim]) -> actions [B, m]`` in [-1, 1].
         """
         return jax.tree_util.Partial(self._apply, self._params)
@@ -337,7 +340,7 @@ class BraxPolicy(Policy):
 # ---- when hooks checkpoint and stop ----------------------------------------------------------------------------
 
 
-class _Schedule:
+class EpochSchedule:
     """Brax's epoch structure for a budget, and at each epoch end whether to checkpoint and whether it is final.
 
     Args:
@@ -440,38 +443,42 @@ class _BraxBaseline(Baseline):
             **{key: hp[key] for key in _NETWORK_KEYS[self.algorithm]},
         }
 
-    def train(
-        self,
-        task_id: str,
-        seed: int,
-        budget: Budget,
-        callback: Callback | None = None,
-        run_dir: str | os.PathLike | None = None,
+    def fit(
+        self, task_id: str, seed: int, budget: Budget, hyperparameters: dict, callback: Callback | None, run_dir
     ) -> BraxPolicy:
-        """Train with Brax until the budget is spent; returns the last checkpoint's policy.
+        """Train with Brax (``seed`` is Brax's) until the budget is spent; returns the last checkpoint's policy.
 
         See the module docstring for the hooks, the rounding of env steps and the wall-time stop.
 
         Raises:
-          ValueError: an unknown task id; a seed that is not an int in [0, 2**32); an env-step budget that the
-            batch structure cannot honour (SAC: not above the replay prefill); inconsistent batch sizes.
-          TypeError: ``budget`` is not a :class:`~baselines.api.Budget`.
+          ValueError: an env-step budget that the batch structure cannot honour (SAC: not above the replay
+            prefill); inconsistent batch sizes.
         """
-        _check_task(task_id)
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
-            raise ValueError(f"seed must be an int in [0, 2**32), got {seed!r}")
-        if not isinstance(budget, Budget):
-            raise TypeError(f"budget must be a baselines.api.Budget, got {type(budget).__name__}")
-        start = time.perf_counter()
-        hp = self.hyperparameters(task_id)
-        run = _Run(self, task_id, hp, budget, callback, None if run_dir is None else Path(run_dir), start)
+        run = _Run(self, task_id, hyperparameters, budget, callback, run_dir, time.perf_counter())
         try:
-            self._run_brax(int(seed), hp, run)
+            self._run_brax(seed, hyperparameters, run)
         except _StopTraining:
             pass
         if run.policy is None:  # pragma: no cover  (every run ends with a final checkpoint)
             raise RuntimeError("Brax training ended without a checkpoint")
         return run.policy
+
+    def _trainer_arguments(self, seed: int, run: _Run, network_builder, **arguments) -> dict:
+        """The arguments of Brax's ``train``: the row's entries Brax takes as they are, the epoch schedule, the
+        network builder with the row's network arguments, one chip, a minimal evaluator; then ``arguments``."""
+        hp, schedule = run.hp, run.schedule
+        return {
+            "environment": brax_envs.get_environment(run.task_id),
+            "num_timesteps": schedule.num_timesteps,
+            "num_evals": schedule.epochs + 1,
+            "action_repeat": 1,
+            **{key: hp[key] for key in _TRAINER_KEYS[self.algorithm]},
+            "network_factory": functools.partial(network_builder, **_network_kwargs(self.algorithm, hp)),
+            "seed": seed,
+            "max_devices_per_host": 1,  # one chip per run, like every other baseline
+            "num_eval_envs": 1,  # Brax builds its evaluator even when it does not run it; keep it minimal
+            **arguments,
+        }
 
 
 @dataclasses.dataclass
@@ -486,7 +493,7 @@ class _Run:
     run_dir: Path | None
     start: float
     setup_seconds: float | None = None
-    schedule: _Schedule | None = None
+    schedule: EpochSchedule | None = None
     policy: BraxPolicy | None = None
     checkpoints: list = dataclasses.field(default_factory=list)
 
@@ -516,7 +523,7 @@ class BraxPPO(_BraxBaseline):
         if (hp["batch_size"] * hp["num_minibatches"]) % hp["num_envs"]:
             raise ValueError("brax PPO needs batch_size * num_minibatches divisible by num_envs")
         E = hp["batch_size"] * hp["unroll_length"] * hp["num_minibatches"]
-        run.schedule = schedule = _Schedule(run.budget, 0, E, hp["wall_check_env_steps"])
+        run.schedule = EpochSchedule(run.budget, 0, E, hp["wall_check_env_steps"])
         updates_per_step = hp["num_minibatches"] * hp["num_updates_per_batch"]
         latest = {}
 
@@ -539,31 +546,14 @@ class BraxPPO(_BraxBaseline):
             )
 
         ppo_train.train(
-            environment=brax_envs.get_environment(run.task_id),
-            num_timesteps=schedule.num_timesteps,
-            num_evals=schedule.epochs + 1,
-            episode_length=hp["episode_length"],
-            action_repeat=1,
-            num_envs=hp["num_envs"],
-            batch_size=hp["batch_size"],
-            num_minibatches=hp["num_minibatches"],
-            unroll_length=hp["unroll_length"],
-            num_updates_per_batch=hp["num_updates_per_batch"],
-            learning_rate=hp["learning_rate"],
-            entropy_cost=hp["entropy_cost"],
-            discounting=hp["discounting"],
-            gae_lambda=hp["gae_lambda"],
-            clipping_epsilon=hp["clipping_epsilon"],
-            max_grad_norm=hp["max_grad_norm"],
-            reward_scaling=hp["reward_scaling"],
-            normalize_observations=hp["normalize_observations"],
-            network_factory=functools.partial(ppo_networks.make_ppo_networks, **_network_kwargs("ppo", hp)),
-            seed=seed,
-            max_devices_per_host=1,  # one chip per run, like every other baseline
-            run_evals=False,  # the runner evaluates through the callback
-            num_eval_envs=1,  # Brax still builds its evaluator; keep it minimal
-            progress_fn=progress_fn,
-            policy_params_fn=policy_params_fn,
+            **self._trainer_arguments(
+                seed,
+                run,
+                ppo_networks.make_ppo_networks,
+                run_evals=False,  # the runner evaluates through the callback
+                progress_fn=progress_fn,
+                policy_params_fn=policy_params_fn,
+            )
         )
 
 
@@ -576,7 +566,7 @@ class BraxSAC(_BraxBaseline):
     def _run_brax(self, seed: int, hp: dict, run: _Run) -> None:
         E = hp["num_envs"]
         prefill = math.ceil(hp["min_replay_size"] / E) * E
-        run.schedule = schedule = _Schedule(run.budget, prefill, E, hp["wall_check_env_steps"])
+        run.schedule = schedule = EpochSchedule(run.budget, prefill, E, hp["wall_check_env_steps"])
         with tempfile.TemporaryDirectory(prefix="cacto_brax_sac_") as logdir:
 
             def load_params(step):
@@ -599,28 +589,15 @@ class BraxSAC(_BraxBaseline):
                     for entry in os.listdir(logdir):
                         shutil.rmtree(os.path.join(logdir, entry), ignore_errors=True)
 
-            sac_train.train(
-                environment=brax_envs.get_environment(run.task_id),
-                num_timesteps=schedule.num_timesteps,
-                num_evals=schedule.epochs + 1,
-                episode_length=hp["episode_length"],
-                action_repeat=1,
-                num_envs=hp["num_envs"],
-                batch_size=hp["batch_size"],
-                grad_updates_per_step=hp["grad_updates_per_step"],
-                learning_rate=hp["learning_rate"],
-                discounting=hp["discounting"],
-                tau=hp["tau"],
-                reward_scaling=hp["reward_scaling"],
-                normalize_observations=hp["normalize_observations"],
-                min_replay_size=hp["min_replay_size"],
-                max_replay_size=min(hp["max_replay_size"], schedule.num_timesteps),  # never more is inserted
-                network_factory=functools.partial(sac_networks.make_sac_networks, **_network_kwargs("sac", hp)),
-                seed=seed,
-                max_devices_per_host=1,  # one chip per run, like every other baseline
-                num_eval_envs=1,  # sac.train cannot skip its evaluation; keep it minimal
-                checkpoint_logdir=logdir,
-                progress_fn=progress_fn,
+            sac_train.train(  # sac.train cannot skip its evaluation: it runs on the one evaluation env
+                **self._trainer_arguments(
+                    seed,
+                    run,
+                    sac_networks.make_sac_networks,
+                    max_replay_size=min(hp["max_replay_size"], schedule.num_timesteps),  # never more is inserted
+                    checkpoint_logdir=logdir,
+                    progress_fn=progress_fn,
+                )
             )
 
 

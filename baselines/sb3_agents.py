@@ -50,10 +50,10 @@ from __future__ import annotations
 import copy
 import io
 import json
-import numbers
 import os
 import pickle
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -69,7 +69,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import cacto_envs
-from baselines.api import Baseline, Budget, Callback, Checkpoint, Policy
+from baselines.api import EPISODE_DISCOUNT, Baseline, Budget, Callback, Checkpoint, Policy
 
 # ---- the hyperparameter table ------------------------------------------------------------------------------------
 
@@ -116,14 +116,7 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
             "device": "cpu",
             "torch_num_threads": 1,
         },
-        "tasks": {  # gamma = 1 - 1/horizon (module docstring)
-            "CactoToy1D-v0": {"gamma": 0.99},
-            "CactoSingleIntegrator-v0": {"gamma": 0.99},
-            "CactoManipulator-v0": {"gamma": 0.99},
-            "CactoPointMass-v0": {"gamma": 0.995},
-            "CactoDubinsCar-v0": {"gamma": 0.995},
-            "CactoReacher-v0": {"gamma": 0.996},
-        },
+        "tasks": {task_id: {"gamma": gamma} for task_id, gamma in EPISODE_DISCOUNT.items()},  # (module docstring)
     },
     "sac": {
         "defaults": {
@@ -152,13 +145,13 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
             "torch_num_threads": 1,
         },
         "tasks": {  # gamma = 1 - 1/horizon (module docstring)
+            **{task_id: {"gamma": gamma} for task_id, gamma in EPISODE_DISCOUNT.items()},
             # rl-zoo hyperparams/sac.yml Pendulum-v1 row: lr 1e-3, SB3's learning_starts 100 (a small task)
-            "CactoToy1D-v0": {"gamma": 0.99, "learning_rate": 1e-3, "learning_starts": 100},
-            "CactoSingleIntegrator-v0": {"gamma": 0.99},
-            "CactoManipulator-v0": {"gamma": 0.99},
-            "CactoPointMass-v0": {"gamma": 0.995},
-            "CactoDubinsCar-v0": {"gamma": 0.995},
-            "CactoReacher-v0": {"gamma": 0.996},
+            "CactoToy1D-v0": {
+                "gamma": EPISODE_DISCOUNT["CactoToy1D-v0"],
+                "learning_rate": 1e-3,
+                "learning_starts": 100,
+            },
         },
     },
 }
@@ -201,12 +194,6 @@ def _check_task_id(task_id: str) -> None:
     if not isinstance(task_id, str):
         raise TypeError(f"a task id is a string, got {type(task_id).__name__}")
     gym.spec(task_id)
-
-
-def _check_seed(seed: Any) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, numbers.Integral) or not 0 <= int(seed) < 2**32:
-        raise ValueError(f"seed must be an int in [0, 2**32), got {seed!r}")
-    return int(seed)
 
 
 # ---- the policy ----------------------------------------------------------------------------------------------------
@@ -357,29 +344,29 @@ class _BudgetCallback(BaseCallback):
     After each vector step: once the step or time budget is reached, the final checkpoint runs and training stops;
     otherwise the intermediate checkpoint targets passed since the last step (env-step counts, or training times
     for a wall-time-only budget) run ONE checkpoint. A user callback returning True stops training there.
+
+    Args:
+      budget: the run's budget.
+      clock: the training clock (the checkpoints' time is excluded from it).
+      user_callback: the user's ``callback(Checkpoint, SB3Policy)`` or None.
+      run_dir: where each checkpoint's policy is saved first, or None.
+      snapshot: model -> an independent SB3Policy of it (:func:`_snapshot` with the run's algorithm, task and
+        VecNormalize).
+      updates: a one-element list, incremented by an optimizer hook (the gradient steps so far).
     """
 
     def __init__(
         self,
-        *,
         budget: Budget,
-        algorithm: str,
-        task_id: str,
         clock: _TrainingClock,
         user_callback: Callback | None,
         run_dir: Path | None,
-        vec_normalize: VecNormalize | None,
+        snapshot: Callable[[BaseAlgorithm], SB3Policy],
         updates: list[int],
     ):
         super().__init__(verbose=0)
-        self.budget = budget
-        self.algorithm = algorithm
-        self.task_id = task_id
-        self.clock = clock
-        self.user_callback = user_callback
-        self.run_dir = run_dir
-        self.vec_normalize = vec_normalize
-        self.updates = updates  # a one-element list, incremented by an optimizer hook
+        self.budget, self.clock, self.user_callback, self.run_dir = budget, clock, user_callback, run_dir
+        self.snapshot, self.updates = snapshot, updates
         steps = budget.checkpoint_steps()
         if steps is not None:
             self._targets = [float(s) for s in steps[:-1]]  # the last one is the end: the final checkpoint
@@ -416,7 +403,7 @@ class _BudgetCallback(BaseCallback):
         t0 = time.perf_counter()
         try:
             ckpt = Checkpoint(int(self.num_timesteps), int(self.updates[0]), wall, final=final)
-            policy = _snapshot(self.model, self.algorithm, self.task_id, self.vec_normalize)
+            policy = self.snapshot(self.model)
             if self.run_dir is not None:
                 policy.save(self.run_dir / f"policy_{ckpt.env_steps}")
             stop = bool(self.user_callback(ckpt, policy)) if self.user_callback is not None else False
@@ -446,22 +433,18 @@ class _SB3Baseline(Baseline):
         _check_task_id(task_id)
         return resolve_hyperparameters(self.algorithm, task_id)
 
-    def train(
-        self,
-        task_id: str,
-        seed: int,
-        budget: Budget,
-        callback: Callback | None = None,
-        run_dir: str | os.PathLike | None = None,
+    def fit(
+        self, task_id: str, seed: int, budget: Budget, hyperparameters: dict, callback: Callback | None, run_dir
     ) -> SB3Policy:
         """Train SB3's algorithm on ``task_id`` until the budget is spent (see the module docstring).
 
         Args:
           task_id: a registered Gymnasium id, e.g. "CactoPointMass-v0".
-          seed: an int in [0, 2**32): SB3's seed (python, numpy, torch, action space) and the vec env's (sub-env i
-            is reset with ``seed + i``).
+          seed: SB3's seed (python, numpy, torch, action space) and the vec env's (sub-env i is reset with
+            ``seed + i``).
           budget: env steps (over all envs) and/or training wall seconds, the first reached ends training; its
             ``checkpoints`` spaced in env steps (or in wall time for a wall-time-only budget).
+          hyperparameters: the resolved row (:meth:`hyperparameters`).
           callback: ``callback(Checkpoint, SB3Policy)`` at each checkpoint, the last with ``final=True``;
             returning True stops training (that checkpoint is then the last one). Its time is not training time.
           run_dir: when given, each checkpoint's policy is first saved as ``run_dir/policy_<env_steps>``
@@ -469,24 +452,9 @@ class _SB3Baseline(Baseline):
 
         Returns:
           The policy at the end of training (a snapshot, as given to the last callback).
-
-        Raises:
-          gymnasium.error.NameNotFound: an unknown task id.
-          ValueError: a negative, too large or non-integer seed.
-          TypeError: ``budget`` is not a Budget, or ``callback`` is not callable.
         """
         clock = _TrainingClock()
-        _check_task_id(task_id)
-        seed = _check_seed(seed)
-        if not isinstance(budget, Budget):
-            raise TypeError(f"budget must be a baselines.api.Budget, got {type(budget).__name__}")
-        if callback is not None and not callable(callback):
-            raise TypeError(f"callback must be callable or None, got {type(callback).__name__}")
-        run_path = None if run_dir is None else Path(run_dir)
-        if run_path is not None:
-            run_path.mkdir(parents=True, exist_ok=True)
-
-        hp = self.hyperparameters(task_id)
+        hp = hyperparameters
         threads = torch.get_num_threads()
         if hp.get("torch_num_threads"):
             torch.set_num_threads(int(hp["torch_num_threads"]))
@@ -510,16 +478,8 @@ class _SB3Baseline(Baseline):
 
             optimizer = model.policy.optimizer if self.algorithm == "ppo" else model.critic.optimizer
             handle = optimizer.register_step_post_hook(count)
-            stopper = _BudgetCallback(
-                budget=budget,
-                algorithm=self.algorithm,
-                task_id=task_id,
-                clock=clock,
-                user_callback=callback,
-                run_dir=run_path,
-                vec_normalize=vec_normalize,
-                updates=updates,
-            )
+            snapshot = lambda m: _snapshot(m, self.algorithm, task_id, vec_normalize)  # noqa: E731
+            stopper = _BudgetCallback(budget, clock, callback, run_dir, snapshot, updates)
             # the callback ends training at the budget; SB3's own step limit is only a backstop
             total = budget.env_steps if budget.env_steps is not None else 2**62
             model.learn(total_timesteps=total, callback=stopper, progress_bar=False)

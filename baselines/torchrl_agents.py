@@ -82,7 +82,7 @@ from torchrl.objectives import ClipPPOLoss, SACLoss, SoftUpdate
 from torchrl.objectives.value import GAE
 
 import cacto_envs  # noqa: F401  (registers the Cacto* Gymnasium ids)
-from baselines.api import Baseline, Budget, Callback, Checkpoint, Policy
+from baselines.api import EPISODE_DISCOUNT, Baseline, Budget, Callback, Checkpoint, Policy
 from cacto_envs.registry import task_spec
 
 # ---- the hyperparameter table ------------------------------------------------------------------------------------
@@ -178,14 +178,7 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
             "obs_norm_eps": 1e-2,
             "obs_clip": 10.0,
         },
-        "tasks": {  # gamma = 1 - 1/horizon
-            "CactoToy1D-v0": {"gamma": 0.99},
-            "CactoSingleIntegrator-v0": {"gamma": 0.99},
-            "CactoManipulator-v0": {"gamma": 0.99},
-            "CactoPointMass-v0": {"gamma": 0.995},
-            "CactoDubinsCar-v0": {"gamma": 0.995},
-            "CactoReacher-v0": {"gamma": 0.996},
-        },
+        "tasks": {task_id: {"gamma": gamma} for task_id, gamma in EPISODE_DISCOUNT.items()},  # 1 - 1/horizon
     },
     "sac": {
         "defaults": {
@@ -214,14 +207,7 @@ HYPERPARAMS: dict[str, dict[str, Any]] = {
             "obs_norm_eps": 1e-2,
             "obs_clip": 10.0,
         },
-        "tasks": {  # gamma = 1 - 1/horizon
-            "CactoToy1D-v0": {"gamma": 0.99, **_CACTO_SAC},
-            "CactoSingleIntegrator-v0": {"gamma": 0.99, **_CACTO_SAC},
-            "CactoManipulator-v0": {"gamma": 0.99, **_CACTO_SAC},
-            "CactoPointMass-v0": {"gamma": 0.995, **_CACTO_SAC},
-            "CactoDubinsCar-v0": {"gamma": 0.995, **_CACTO_SAC},
-            "CactoReacher-v0": {"gamma": 0.996, **_CACTO_SAC},
-        },
+        "tasks": {task_id: {"gamma": gamma, **_CACTO_SAC} for task_id, gamma in EPISODE_DISCOUNT.items()},
     },
 }
 
@@ -251,6 +237,20 @@ def _actor_net(config: dict) -> torch.nn.Sequential:
         )
         return torch.nn.Sequential(mlp, extractor)
     raise ValueError(f"unknown actor head {config['head']!r}")
+
+
+def _net_entry(obs_dim: int, m: int, hp: dict, hidden, head: str, default_policy_scale) -> dict:
+    """A policy's ``net`` entry (see :class:`TorchRLPolicy`) for a run's hyperparameters ``hp``."""
+    return {
+        "obs_dim": obs_dim,
+        "action_dim": m,
+        "hidden": list(hidden),
+        "activation": hp["activation"],
+        "head": head,
+        "scale_lb": hp["scale_lb"],
+        "default_policy_scale": default_policy_scale,
+        "obs_clip": hp["obs_clip"] if hp["obs_norm"] else None,
+    }
 
 
 def _probabilistic_actor(net: torch.nn.Module, m: int, interaction: ExplorationType, **kwargs) -> ProbabilisticActor:
@@ -453,14 +453,6 @@ def _check_task(task_id: str) -> None:
     task_spec(task_id)
 
 
-def _check_seed(seed) -> int:
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)):
-        raise ValueError(f"seed must be a non-negative int, got {seed!r} ({type(seed).__name__})")
-    if seed < 0:
-        raise ValueError(f"seed must be a non-negative int, got {seed}")
-    return int(seed)
-
-
 def _make_env(task_id: str, hp: dict) -> tuple[TransformedEnv, VecNormV2 | None]:
     """The training env (see the module docstring) and its VecNormV2 transform (None without obs_norm)."""
     venv = gym.make_vec(task_id, num_envs=hp["num_envs"], vectorization_mode="vector_entry_point")
@@ -525,41 +517,26 @@ class _TorchRLBaseline(Baseline):
         hp["frames_per_batch"] = fpb
         return hp
 
-    def train(
-        self,
-        task_id: str,
-        seed: int,
-        budget: Budget,
-        callback: Callback | None = None,
-        run_dir: str | os.PathLike | None = None,
+    def fit(
+        self, task_id: str, seed: int, budget: Budget, hyperparameters: dict, callback: Callback | None, run_dir
     ) -> TorchRLPolicy:
         """Train on ``task_id`` until ``budget`` is spent (see the module docstring and :mod:`baselines.api`).
 
         Args:
           task_id: a registered cacto task id.
-          seed: a non-negative int; seeds torch (inside a forked RNG: the caller's global torch RNG is left as it
-            was) and the env (sub-env i starts its episode chain at seed + i).
+          seed: seeds torch (inside a forked RNG: the caller's global torch RNG is left as it was) and the env
+            (sub-env i starts its episode chain at seed + i).
           budget: env steps and/or wall seconds, and the number of checkpoints.
+          hyperparameters: the resolved row (:meth:`hyperparameters`).
           callback: called as ``callback(Checkpoint, TorchRLPolicy)`` at each checkpoint; returning True stops.
           run_dir: when given, ``hyperparameters.json`` (the values used) and each checkpoint's policy
             (``policy_<env_steps>/``, see :meth:`TorchRLPolicy.save`) are written there.
 
         Returns:
           The policy at the last checkpoint (final, or the one whose callback stopped training).
-
-        Raises:
-          gymnasium.error.NameNotFound: an unknown task id.
-          ValueError: a negative or non-int seed.
-          TypeError: ``budget`` is not a :class:`baselines.api.Budget`.
         """
-        _check_task(task_id)
-        seed = _check_seed(seed)
-        if not isinstance(budget, Budget):
-            raise TypeError(f"budget must be a baselines.api.Budget, got {type(budget).__name__}")
-        hp = self._effective(self.hyperparameters(task_id), budget)
-        run_dir = None if run_dir is None else Path(run_dir)
+        hp = self._effective(hyperparameters, budget)
         if run_dir is not None:
-            run_dir.mkdir(parents=True, exist_ok=True)
             (run_dir / "hyperparameters.json").write_text(json.dumps(hp, indent=1))
         threads = torch.get_num_threads()
         torch.set_num_threads(1)  # a shared CPU: more threads make these small nets slower, not faster
@@ -596,13 +573,26 @@ class _TorchRLBaseline(Baseline):
                 return bool(callback(ckpt, policy)) if callback is not None else False
 
         try:
-            self._loop(env, obs_dim, m, hp, schedule, state, checkpoint)
+            actor_net, net, collector, learn = self._build(env, obs_dim, m, hp, schedule, state)
+            try:
+                for data in collector:
+                    learn(data)
+                    collector.update_policy_weights_()
+                    if self._after_batch(schedule, state, lambda final: checkpoint(actor_net, net, final)):
+                        break
+            finally:
+                collector.shutdown()
         finally:
             if not env.is_closed:
                 env.close()
         return state["policy"]
 
-    def _loop(self, env, obs_dim, m, hp, schedule, state, checkpoint) -> None:
+    def _build(self, env, obs_dim: int, m: int, hp: dict, schedule: _Schedule, state: dict):
+        """The algorithm's pieces: (actor module, its ``net`` entry, the collector, ``learn(batch)``).
+
+        ``learn`` counts the batch's env steps into ``state["env_steps"]`` and its gradient steps into
+        ``state["updates"]``, and updates the networks from it.
+        """
         raise NotImplementedError
 
     @staticmethod
@@ -630,18 +620,9 @@ class TorchRLPPO(_TorchRLBaseline):
         hp["mini_batch_size"] = min(hp["mini_batch_size"], hp["frames_per_batch"])
         return hp
 
-    def _loop(self, env, obs_dim, m, hp, schedule, state, checkpoint) -> None:
+    def _build(self, env, obs_dim, m, hp, schedule, state):
         act = _ACTIVATIONS[hp["activation"]]
-        net = {
-            "obs_dim": obs_dim,
-            "action_dim": m,
-            "hidden": list(hp["policy_hidden"]),
-            "activation": hp["activation"],
-            "head": "state_independent_scale",
-            "scale_lb": hp["scale_lb"],
-            "default_policy_scale": None,
-            "obs_clip": hp["obs_clip"] if hp["obs_norm"] else None,
-        }
+        net = _net_entry(obs_dim, m, hp, hp["policy_hidden"], "state_independent_scale", None)
         actor_net = _actor_net(net)
         _orthogonal_init(actor_net, hp["policy_init_gain"])
         actor = _probabilistic_actor(
@@ -668,35 +649,32 @@ class TorchRLPPO(_TorchRLBaseline):
             storage=LazyTensorStorage(fpb), sampler=SamplerWithoutReplacement(), batch_size=hp["mini_batch_size"]
         )
         collector = Collector(env, actor, frames_per_batch=fpb, total_frames=-1, auto_register_policy_transforms=False)
-        try:
-            for data in collector:
-                env_steps_before = state["env_steps"]
-                state["env_steps"] += data.numel()
-                for _ in range(hp["ppo_epochs"]):
+
+        def learn(data):
+            env_steps_before = state["env_steps"]
+            state["env_steps"] += data.numel()
+            for _ in range(hp["ppo_epochs"]):
+                if schedule.wall_over():
+                    break
+                with torch.no_grad():
+                    data = advantage(data)
+                buffer.extend(data.reshape(-1))
+                for batch in buffer:
                     if schedule.wall_over():
                         break
-                    with torch.no_grad():
-                        data = advantage(data)
-                    buffer.extend(data.reshape(-1))
-                    for batch in buffer:
-                        if schedule.wall_over():
-                            break
-                        if hp["anneal_lr"]:
-                            lr = hp["lr"] * (1.0 - schedule.progress(env_steps_before))
-                            for group in (*actor_optim.param_groups, *critic_optim.param_groups):
-                                group["lr"] = lr
-                        loss = loss_module(batch)
-                        (loss["loss_objective"] + loss["loss_entropy"] + loss["loss_critic"]).backward()
-                        actor_optim.step()
-                        critic_optim.step()
-                        actor_optim.zero_grad(set_to_none=True)
-                        critic_optim.zero_grad(set_to_none=True)
-                        state["updates"] += 1
-                collector.update_policy_weights_()
-                if self._after_batch(schedule, state, lambda final: checkpoint(actor_net, net, final)):
-                    break
-        finally:
-            collector.shutdown()
+                    if hp["anneal_lr"]:
+                        lr = hp["lr"] * (1.0 - schedule.progress(env_steps_before))
+                        for group in (*actor_optim.param_groups, *critic_optim.param_groups):
+                            group["lr"] = lr
+                    loss = loss_module(batch)
+                    (loss["loss_objective"] + loss["loss_entropy"] + loss["loss_critic"]).backward()
+                    actor_optim.step()
+                    critic_optim.step()
+                    actor_optim.zero_grad(set_to_none=True)
+                    critic_optim.zero_grad(set_to_none=True)
+                    state["updates"] += 1
+
+        return actor_net, net, collector, learn
 
 
 # ---- SAC -------------------------------------------------------------------------------------------------------
@@ -717,18 +695,9 @@ class TorchRLSAC(_TorchRLBaseline):
             hp["buffer_size"] = min(hp["buffer_size"], budget.env_steps + fpb)
         return hp
 
-    def _loop(self, env, obs_dim, m, hp, schedule, state, checkpoint) -> None:
+    def _build(self, env, obs_dim, m, hp, schedule, state):
         act = _ACTIVATIONS[hp["activation"]]
-        net = {
-            "obs_dim": obs_dim,
-            "action_dim": m,
-            "hidden": list(hp["hidden_sizes"]),
-            "activation": hp["activation"],
-            "head": "normal_param_extractor",
-            "scale_lb": hp["scale_lb"],
-            "default_policy_scale": hp["default_policy_scale"],
-            "obs_clip": hp["obs_clip"] if hp["obs_norm"] else None,
-        }
+        net = _net_entry(obs_dim, m, hp, hp["hidden_sizes"], "normal_param_extractor", hp["default_policy_scale"])
         actor_net = _actor_net(net)
         actor = _probabilistic_actor(actor_net, m, ExplorationType.RANDOM, spec=env.full_action_spec_unbatched)
         q_mlp = MLP(in_features=obs_dim + m, out_features=1, num_cells=list(hp["hidden_sizes"]), activation_class=act)
@@ -763,26 +732,24 @@ class TorchRLSAC(_TorchRLBaseline):
             auto_register_policy_transforms=False,
         )
         updates_per_batch = max(1, int(fpb * hp["utd_ratio"]))
-        try:
-            for data in collector:
-                state["env_steps"] += data.numel()
-                buffer.extend(data.reshape(-1).select(*_SAC_KEYS))
-                if state["env_steps"] >= hp["init_random_frames"]:
-                    for _ in range(updates_per_batch):
-                        if schedule.wall_over():
-                            break
-                        loss = loss_module(buffer.sample())
-                        (loss["loss_actor"] + loss["loss_qvalue"] + loss["loss_alpha"]).backward()
-                        for optimizer in optimizers:
-                            optimizer.step()
-                            optimizer.zero_grad(set_to_none=True)
-                        target_updater.step()
-                        state["updates"] += 1
-                collector.update_policy_weights_()
-                if self._after_batch(schedule, state, lambda final: checkpoint(actor_net, net, final)):
+
+        def learn(data):
+            state["env_steps"] += data.numel()
+            buffer.extend(data.reshape(-1).select(*_SAC_KEYS))
+            if state["env_steps"] < hp["init_random_frames"]:
+                return
+            for _ in range(updates_per_batch):
+                if schedule.wall_over():
                     break
-        finally:
-            collector.shutdown()
+                loss = loss_module(buffer.sample())
+                (loss["loss_actor"] + loss["loss_qvalue"] + loss["loss_alpha"]).backward()
+                for optimizer in optimizers:
+                    optimizer.step()
+                    optimizer.zero_grad(set_to_none=True)
+                target_updater.step()
+                state["updates"] += 1
+
+        return actor_net, net, collector, learn
 
 
 __all__ = ["HYPERPARAMS", "SOURCES", "TorchRLPPO", "TorchRLSAC", "TorchRLPolicy"]

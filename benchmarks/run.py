@@ -116,7 +116,6 @@ def _row(scores, result, wall_seconds: float, samples: int, **extra) -> dict:
 
 def evaluate_policy(task, params, evalset, policy):
     """(scores, WarmStartResult) of a baseline's policy: TO from its rollouts on the evaluation set."""
-    from baselines import api
     from cacto_algo import evaluate
 
     ilqr = evaluate.default_config(task, compact=False)  # as cacto_algo.training evaluates
@@ -124,7 +123,7 @@ def evaluate_policy(task, params, evalset, policy):
     if jax_policy is not None:  # a JAX policy: the jitted rollout
         result = evaluate.warmstart_costs(task, jax_policy(), evalset.x0s, params, config=ilqr)
     else:
-        us = api.policy_warm_starts(task, policy, evalset.x0s, params)
+        us = evaluate.policy_rollout(task, policy, evalset.x0s, params, host=True)
         result = evaluate.solve_from_warm_starts(task, evalset.x0s, us, params, ilqr)
     return evaluate.score(result, evalset.reference), result
 

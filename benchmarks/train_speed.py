@@ -111,7 +111,7 @@ def bench_to_phase(task, params, config: CactoConfig) -> dict:
             keys = jax.random.split(jax.random.PRNGKey(seed), config.to_problems)
             x0s = jax.vmap(lambda k: task.sample_initial_state(k, params))(keys)
             t = time.perf_counter()
-            us = None if warm == "naive" else evaluate.policy_warm_starts(task, policy, x0s, params)
+            us = None if warm == "naive" else evaluate.policy_rollout(task, policy, x0s, params)
             sol = jax.block_until_ready(solve_batch(task, x0s, us, params=params, config=ilqr))
             calls.append(
                 {

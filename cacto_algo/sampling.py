@@ -113,7 +113,7 @@ def actor_visited_states(
 
     Args:
       actor_controls: the actor's closed-loop rollout, start states [B, nx] -> physical controls [B, T, m]
-        (``evaluate.policy_warm_starts`` of the JAX path; the TorchRL collector's ``policy_controls``).
+        (``evaluate.policy_rollout`` of the JAX path; the TorchRL collector's ``policy_controls``).
       box: (low, high) [nx] the candidates must lie in; default ``start_box(task, params)``.
 
     Returns:

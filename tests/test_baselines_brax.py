@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from baselines.api import Budget
-from baselines.brax_agents import HYPERPARAMS, BraxPolicy, BraxPPO, BraxSAC, _Schedule
+from baselines.brax_agents import HYPERPARAMS, BraxPolicy, BraxPPO, BraxSAC, EpochSchedule
 from cacto_envs.registry import list_tasks, make_task
 
 #: tiny batch structures: E = 4 * 8 * 2 = 64 env steps per PPO training step, 4 per SAC step after a 64-step prefill
@@ -120,7 +120,9 @@ def test_sac_budget_must_exceed_the_prefill():
 
 
 def test_schedule_env_steps_rounds_up_to_the_batch_structure():
-    schedule = _Schedule(Budget(env_steps=1000, checkpoints=3), offset=0, env_steps_per_step=64, wall_check_env_steps=1)
+    schedule = EpochSchedule(
+        Budget(env_steps=1000, checkpoints=3), offset=0, env_steps_per_step=64, wall_check_env_steps=1
+    )
     # c = ceil(1000 / (3 * 64)) = 6 training steps per checkpoint, one epoch each
     assert (schedule.steps_per_epoch, schedule.epochs, schedule.num_timesteps) == (6, 3, 1152)
     assert [schedule.at_epoch_end(s, 1.0 * s) for s in (384, 768, 1152)] == [
@@ -128,20 +130,20 @@ def test_schedule_env_steps_rounds_up_to_the_batch_structure():
         (True, False, False),
         (True, True, False),
     ]
-    sac = _Schedule(Budget(env_steps=1024, checkpoints=3), offset=64, env_steps_per_step=4, wall_check_env_steps=1)
+    sac = EpochSchedule(Budget(env_steps=1024, checkpoints=3), offset=64, env_steps_per_step=4, wall_check_env_steps=1)
     assert (sac.steps_per_epoch, sac.epochs, sac.num_timesteps) == (80, 3, 1024)
 
 
 def test_schedule_with_a_wall_budget():
     # env steps and wall time: epochs of round(128 / 64) = 2 training steps; checkpoints at the first epoch end at
     # or past each of the budget's targets; the wall budget stops it early
-    both = _Schedule(Budget(env_steps=1000, wall_seconds=10.0, checkpoints=2), 0, 64, 128)
+    both = EpochSchedule(Budget(env_steps=1000, wall_seconds=10.0, checkpoints=2), 0, 64, 128)
     assert (both.steps_per_epoch, both.epochs, both.num_timesteps) == (2, 8, 1024)
     assert both.at_epoch_end(128, 1.0) == (False, False, False)
     assert both.at_epoch_end(512, 2.0) == (True, False, False)  # target 500
     assert both.at_epoch_end(640, 10.5) == (True, True, True)  # out of time
     # wall time alone: checkpoints at i * wall / K training seconds, the last one final and stopping
-    wall = _Schedule(Budget(wall_seconds=9.0, checkpoints=3), 0, 64, 640)
+    wall = EpochSchedule(Budget(wall_seconds=9.0, checkpoints=3), 0, 64, 640)
     assert wall.steps_per_epoch == 10 and wall.num_timesteps >= 2**39
     got = [wall.at_epoch_end(640 * i, t) for i, t in enumerate((1.0, 3.5, 4.0, 8.0, 9.1), start=1)]
     assert got == [
@@ -197,15 +199,15 @@ def test_callback_returning_true_stops_training(tmp_path):
 def test_jax_policy_drives_cacto_rollouts(tmp_path):
     import jax
 
-    from cacto_algo.evaluate import policy_warm_starts
+    from cacto_algo.evaluate import policy_rollout
 
     policy, _, _ = _train(BraxPPO(TINY_PPO), "CactoPointMass-v0", Budget(env_steps=64, checkpoints=1), tmp_path)
     task = make_task("CactoPointMass-v0")
     x0s = jax.vmap(lambda k: task.sample_initial_state(k, task.default_params()))(
         jax.random.split(jax.random.PRNGKey(0), 3)
     )
-    from baselines.api import policy_warm_starts as host_warm_starts
-
     np.testing.assert_allclose(
-        np.asarray(policy_warm_starts(task, policy.jax_policy(), x0s)), host_warm_starts(task, policy, x0s), atol=1e-5
+        np.asarray(policy_rollout(task, policy.jax_policy(), x0s)),
+        policy_rollout(task, policy, x0s, host=True),
+        atol=1e-5,
     )
