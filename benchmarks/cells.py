@@ -4,6 +4,7 @@ A benchmark is a grid of cells (task, algo, seed, budget). Each cell runs in a f
 compilation, as a user's run does; in one process a later cell would reuse the programs an earlier one
 compiled) and stores its result as JSON in the benchmark's cell directory; a stored cell is never run again, so
 an interrupted benchmark resumes where it stopped. The curve of a cell is one row per evaluated iteration.
+:func:`run_grid` runs a benchmark's grid, seeds outermost, and rewrites its result file after every cell.
 """
 
 from __future__ import annotations
@@ -12,7 +13,10 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Callable, Sequence
 from pathlib import Path
+
+from cacto_algo.provenance import provenance
 
 REPO = Path(__file__).resolve().parent.parent
 
@@ -73,6 +77,56 @@ def run_isolated(path: Path, module: str, argv: list[str], cores: tuple[int, ...
     return json.loads(path.read_text())
 
 
+def run_grid(
+    path: Path,
+    benchmark: str,
+    grid: tuple[Sequence[str], Sequence[str], int],
+    run: Callable[[str, str, int], dict],
+    fields: Callable[[list[dict]], dict],
+    plot: Callable[[list[dict], dict, Path], None],
+    note: Callable[[dict], str],
+    stored: Callable[[str, str, int], Path] | None = None,
+) -> dict:
+    """Run a benchmark's cells, seeds outermost (a partial benchmark covers every task and algo).
+
+    After each cell: a progress line (the cell's final R, G and mean TO cost, then ``note(cell)``), then the
+    benchmark's result ``{"benchmark", **fields(cells done), "cells", "provenance"}`` (the provenance with the
+    load average) written to ``path`` and plotted.
+
+    Args:
+      path: the benchmark's result file (JSON); the plot goes next to it, as ``.png``.
+      benchmark: the benchmark's name.
+      grid: (tasks, algos, seeds): the cells, seeds 0 .. seeds - 1.
+      run: (task, algo, seed) -> the cell (its stored result, or run now, e.g. with :func:`run_isolated`); a
+        dict with at least "final" (the last curve row or None).
+      fields: the cells done so far -> the benchmark's own fields of the result.
+      plot: ``plot(cells done, result, png path)``.
+      note: a cell -> the end of its progress line.
+      stored: when given, (task, algo, seed) -> the path of the cell's stored result, and only the cells stored
+        there are taken (none is run).
+
+    Returns:
+      The last result written ({} when no cell was taken).
+    """
+    tasks, algos, seeds = grid
+    done, out = [], {}
+    for seed in range(seeds):
+        for task_id in tasks:
+            for algo in algos:
+                if stored is not None and not stored(task_id, algo, seed).is_file():
+                    continue
+                cell = run(task_id, algo, seed)
+                f = cell["final"] or {}
+                scores = f"R {f.get('best_basin_rate')}, G {f.get('gap_closed')}, cost {f.get('mean_cost')}"
+                print(f"{task_id} {algo} seed {seed}: {scores}, {note(cell)}", flush=True)
+                done.append(cell)
+                out = {"benchmark": benchmark, **fields(done), "cells": done}
+                out["provenance"] = {**provenance(), "load_average_end": os.getloadavg()}
+                write_json(path, out)
+                plot(done, out, path.with_suffix(".png"))
+    return out
+
+
 def available_cores() -> list[int]:
     """The CPU cores this process may run on."""
     if hasattr(os, "sched_getaffinity"):
@@ -80,4 +134,4 @@ def available_cores() -> list[int]:
     return list(range(os.cpu_count() or 1))
 
 
-__all__ = ["eval_curve", "write_json", "run_isolated", "pinned_env", "available_cores", "REPO"]
+__all__ = ["eval_curve", "write_json", "run_isolated", "run_grid", "pinned_env", "available_cores", "REPO"]

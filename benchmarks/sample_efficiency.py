@@ -33,7 +33,6 @@ import numpy as np
 
 from benchmarks import cells
 from cacto_algo.config import CactoConfig
-from cacto_algo.provenance import provenance
 from cacto_algo.training import train
 
 RESULTS = Path(__file__).parent / "results"
@@ -192,33 +191,27 @@ def main(tasks, algos, seeds: int, updates: int, schedule, out: str = "", cached
     """Run every cell (seeds outermost, so a partial benchmark covers every algo); the result file and the plot
     are rewritten after each cell."""
     path = Path(out) if out else RESULTS / f"sample_efficiency_{jax.default_backend()}.json"
-    done, result = [], {}
-    for seed in range(seeds):
-        for task_id in tasks:
-            for algo in algos:
-                stored = CELLS / f"{_cell_name(task_id, algo, seed, updates, schedule)}.json"
-                if cached_only and not stored.is_file():
-                    continue
-                cell = run_cell_isolated(task_id, algo, seed, updates, schedule)
-                f = cell["final"] or {}
-                print(
-                    f"{task_id} {algo} seed {seed}: {f.get('to_problems')} TO problems, R {f.get('best_basin_rate')}, "
-                    f"G {f.get('gap_closed')}, cost {f.get('mean_cost')} ({cell['wall_seconds']:.0f} s)",
-                    flush=True,
-                )
-                done.append(cell)
-                summary = summarize(done)
-                result = {
-                    "benchmark": "sample_efficiency",
-                    "updates": updates,
-                    "updates_schedule": list(schedule),
-                    "target_share": TARGET_SHARE,
-                    "summary": summary,
-                    "cells": done,
-                    "provenance": {**provenance(), "load_average_end": os.getloadavg()},
-                }
-                cells.write_json(path, result)
-                _plot(done, summary, path.with_suffix(".png"))
+
+    def fields(done: list[dict]) -> dict:
+        summary = summarize(done)
+        return {
+            "updates": updates,
+            "updates_schedule": list(schedule),
+            "target_share": TARGET_SHARE,
+            "summary": summary,
+        }
+
+    def run(task_id: str, algo: str, seed: int) -> dict:
+        return run_cell_isolated(task_id, algo, seed, updates, schedule)
+
+    def plot(done: list[dict], result: dict, png: Path) -> None:
+        _plot(done, result["summary"], png)
+
+    def note(cell: dict) -> str:
+        return f"{(cell['final'] or {}).get('to_problems')} TO problems ({cell['wall_seconds']:.0f} s)"
+
+    stored = (lambda t, a, s: CELLS / f"{_cell_name(t, a, s, updates, schedule)}.json") if cached_only else None
+    result = cells.run_grid(path, "sample_efficiency", (tasks, algos, seeds), run, fields, plot, note, stored)
     print(json.dumps(result.get("summary", {}), indent=1))
     print(f"wrote {path} and {path.with_suffix('.png')}")
     return result

@@ -96,24 +96,36 @@ _TINY_CACTO = {
 
 _ALL_RL = ("brax-ppo", "brax-sac", "sb3-ppo", "sb3-sac", "torchrl-ppo", "torchrl-sac")
 
+
+def _paper_suite(name: str, task_id: str, algorithms: tuple[str, ...], minutes: float, figure: str) -> Suite:
+    """A suite of the papers' protocol on one task: every algorithm trained ``minutes`` on one CPU core of its own,
+    8 checkpoints, 5 seeds; ``figure``: what it reproduces (the start of its description)."""
+    return Suite(
+        name=name,
+        tasks=(task_id,),
+        algorithms=algorithms,
+        budgets={"*": CellBudget(minutes=minutes, checkpoints=8, cores=1)},
+        description=f"{figure}, {minutes:g} minutes of training each on one CPU core of its own",
+    )
+
+
 SUITES: dict[str, Suite] = {
     s.name: s
     for s in (
-        Suite(
-            name="pointmass-paper",
-            tasks=("CactoPointMass-v0",),
-            algorithms=("cacto-bic", "cacto-sl", "cacto", *_ALL_RL, TORCHRL_CACTO, *REFERENCE_ALGOS),
-            budgets={"*": CellBudget(minutes=5.0, checkpoints=8, cores=1)},
-            description="CACTO-BIC Fig. 6 / CACTO-SL Fig. 10: every method as the warm-start provider of TO on the "
-            "point mass's Hard Region grid, 5 minutes of training each on one CPU core of its own",
+        _paper_suite(
+            "pointmass-paper",
+            "CactoPointMass-v0",
+            ("cacto-bic", "cacto-sl", "cacto", *_ALL_RL, TORCHRL_CACTO, *REFERENCE_ALGOS),
+            5.0,
+            "CACTO-BIC Fig. 6 / CACTO-SL Fig. 10: every method as the warm-start provider of TO on the point mass's "
+            "Hard Region grid",
         ),
-        Suite(
-            name="reacher-standalone",
-            tasks=("CactoReacher-v0",),
-            algorithms=("cacto-bic", "brax-ppo", "sb3-ppo", "torchrl-ppo"),
-            budgets={"*": CellBudget(minutes=4.0, checkpoints=8, cores=1)},
-            description="CACTO-BIC Fig. 7: the policy alone (no TO) on the Reacher's evaluation set, 4 minutes of "
-            "training each on one CPU core of its own",
+        _paper_suite(
+            "reacher-standalone",
+            "CactoReacher-v0",
+            ("cacto-bic", "brax-ppo", "sb3-ppo", "torchrl-ppo"),
+            4.0,
+            "CACTO-BIC Fig. 7: the policy alone (no TO) on the Reacher's evaluation set",
         ),
         Suite(
             name="smoke",

@@ -27,7 +27,6 @@ import numpy as np
 
 from benchmarks import cells
 from cacto_algo.config import CactoConfig
-from cacto_algo.provenance import provenance
 from cacto_algo.training import train
 
 RESULTS = Path(__file__).parent / "results"
@@ -135,31 +134,18 @@ def main(tasks, algos, seeds: int, minutes: float, overrides: dict, out: str = "
     """Run every cell (seeds outermost, so a partial benchmark covers every task and algo); the result file and
     the plot are rewritten after each cell."""
     path = Path(out) if out else RESULTS / f"time_to_result_{jax.default_backend()}.json"
-    done, result = [], {}
-    for seed in range(seeds):
-        for task_id in tasks:
-            for algo in algos:
-                stored = CELLS / f"{_cell_name(task_id, algo, seed, minutes)}.json"
-                if cached_only and not stored.is_file():
-                    continue
-                cell = run_cell_isolated(task_id, algo, seed, minutes, overrides)
-                f = cell["final"] or {}
-                print(
-                    f"{task_id} {algo} seed {seed}: R {f.get('best_basin_rate')}, G {f.get('gap_closed')}, "
-                    f"cost {f.get('mean_cost')}, to target {cell['seconds_to_target']} s",
-                    flush=True,
-                )
-                done.append(cell)
-                result = {
-                    "benchmark": "time_to_result",
-                    "targets": {"R": TARGET_R, "G": TARGET_G},
-                    "minutes": minutes,
-                    "overrides": overrides,
-                    "cells": done,
-                    "provenance": {**provenance(), "load_average_end": os.getloadavg()},
-                }
-                cells.write_json(path, result)
-                _plot(done, path.with_suffix(".png"))
+    targets = {"R": TARGET_R, "G": TARGET_G}
+    stored = (lambda t, a, s: CELLS / f"{_cell_name(t, a, s, minutes)}.json") if cached_only else None
+    result = cells.run_grid(
+        path,
+        "time_to_result",
+        (tasks, algos, seeds),
+        lambda task_id, algo, seed: run_cell_isolated(task_id, algo, seed, minutes, overrides),
+        lambda done: {"targets": targets, "minutes": minutes, "overrides": overrides},
+        lambda done, result, png: _plot(done, png),
+        lambda cell: f"to target {cell['seconds_to_target']} s",
+        stored,
+    )
     print(f"wrote {path} and {path.with_suffix('.png')}")
     return result
 
