@@ -38,6 +38,8 @@ nav:
       - Evaluation: api/evaluation.md
       - cacto_algo.trajopt: api/trajopt.md
       - cacto_algo.torchrl: api/torchrl.md
+      - cacto_algo.cat: api/cat.md
+      - cacto_algo.aliengo: api/aliengo.md
 plugins:
   - search
   - mkdocstrings:
