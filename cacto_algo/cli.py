@@ -26,8 +26,7 @@ import math
 import sys
 from pathlib import Path
 
-import numpy as np
-
+from cacto_algo import run
 from cacto_algo.config import DEFAULT_ALGO
 
 
@@ -82,8 +81,6 @@ CONFIG_FLAGS = {
     "eval_every": "eval_every",
     "updates_schedule": "updates_schedule",
 }
-#: The fields a resumed run may change (the budget); the rest come from the run's config.json.
-BUDGET_FIELDS = ("total_updates", "max_minutes")
 #: The reference rows of the table, in order (those present in the evaluation are printed).
 TABLE_ROWS = ("naive", "constant push", "side push")
 
@@ -93,8 +90,11 @@ def _positive_budgets(args: argparse.Namespace) -> None:
         value = getattr(args, flag, None)
         if value is not None and not value > 0:
             raise CliError(f"--{flag.replace('_', '-')} must be positive, got {value}")
-    if args.seed is not None and args.seed < 0:
-        raise CliError(f"--seed must be >= 0, got {args.seed}")
+    if args.seed is not None:
+        try:
+            run.check_seed(args.seed)
+        except ValueError as e:
+            raise CliError(f"--seed: {e}") from None
     if args.updates_schedule is not None and min(args.updates_schedule) < 1:
         raise CliError(f"--updates-schedule must hold positive integers, got {args.updates_schedule}")
 
@@ -108,7 +108,7 @@ def _int_list(text: str) -> tuple[int, ...]:
 
 def _train_config(args: argparse.Namespace, task, out: Path, resuming: bool):
     """The run's CactoConfig and seed: from the flags, or on ``--resume`` of an existing run from its
-    config.json with only the budget flags applied."""
+    config.json with only the flags of the fields a resume may change (``run.RESUMABLE_FIELDS``) applied."""
     from cacto_algo.config import CactoConfig
 
     overrides = {field: getattr(args, flag) for flag, field in CONFIG_FLAGS.items() if getattr(args, flag) is not None}
@@ -123,10 +123,10 @@ def _train_config(args: argparse.Namespace, task, out: Path, resuming: bool):
     if args.algo is not None and args.algo != base.algo:
         raise CliError(f"{out} holds a {base.algo} run, not {args.algo}")
     for field, value in overrides.items():
-        if field not in BUDGET_FIELDS and value != getattr(base, field):
+        if field not in run.RESUMABLE_FIELDS and value != getattr(base, field):
             flag = next(f for f, name in CONFIG_FLAGS.items() if name == field).replace("_", "-")
             raise CliError(f"--{flag} cannot change when resuming (the run has {getattr(base, field)}, got {value})")
-    budget = {k: v for k, v in overrides.items() if k in BUDGET_FIELDS}
+    budget = {k: v for k, v in overrides.items() if k in run.RESUMABLE_FIELDS}
     if "total_updates" in budget and "max_minutes" not in budget:
         budget["max_minutes"] = None  # a new update budget lifts the old time limit
     return dataclasses.replace(base, **budget), saved["seed"]
@@ -181,19 +181,6 @@ def print_table(result, rows: dict, kind: str, file=None) -> None:
     )
 
 
-def _json_ready(obj):
-    """Plain JSON: numpy scalars as numbers, non-finite floats as null (as in metrics.jsonl)."""
-    if isinstance(obj, dict):
-        return {k: _json_ready(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_json_ready(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def _write_eval_json(result, rows: dict, kind: str, path: Path) -> None:
     doc = {
         "task": result.task_id,
@@ -203,9 +190,7 @@ def _write_eval_json(result, rows: dict, kind: str, path: Path) -> None:
         "progress": dataclasses.asdict(result.progress),
         "rows": rows,
     }
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(_json_ready(doc), indent=1))
-    tmp.replace(path)
+    run.write_json(path, doc)
 
 
 def _report_files(run_dir: Path, plot_paths: list) -> None:

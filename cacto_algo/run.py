@@ -1,15 +1,30 @@
-"""The run shell shared by every training loop: plain JSON, atomic writes, the seed rule.
+"""The run shell shared by every training loop: what a run does around its computation, written once.
 
-A training loop (``cacto_algo.training``, ``cacto_algo.torchrl.trainer``) computes; this module holds what a
-run does around the computation the same way whatever computes it.
+A training loop (``cacto_algo.training`` on JAX, ``cacto_algo.torchrl.trainer`` on TorchRL) computes the TO
+phases and the updates; this module holds the rest, the same for every backend:
+
+  * the run directory ``run_dir/`` (:class:`RunDir`):
+      config.json      {"task", "seed", "config": the nested ``CactoConfig.to_dict()``, ...the backend's keys}
+      provenance.json  package versions, git commit, device (``cacto_algo.provenance``)
+      metrics.jsonl    one JSON row per iteration (plain JSON: :func:`json_safe`)
+      checkpoints/     ``cacto_algo.checkpoint``'s atomic checkpoints;
+    a directory "holds a run" once it has a checkpoint; training into it needs ``resume``;
+  * the resume rule (:func:`check_resume`): the task, the seed and every config section but the run's budgets
+    (``CactoConfig.run``) must be those of the run being resumed;
+  * the seed rule (:func:`check_seed`), the wall-time budget (:class:`Clock`), the updates of an iteration
+    (:func:`iteration_updates`), the evaluation schedule (:func:`evaluates`), the progress bar;
+  * plain JSON (:func:`json_safe`) written atomically (:func:`write_json`).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import math
 import numbers
 import os
+import sys
+import time
 from pathlib import Path
 
 import numpy as np
@@ -79,4 +94,186 @@ def check_seed(seed) -> int:
     return int(seed)
 
 
-__all__ = ["SEED_LIMIT", "check_seed", "json_safe", "write_json"]
+# ---- the run directory -------------------------------------------------------------------------------------
+
+CONFIG_FILE = "config.json"
+PROVENANCE_FILE = "provenance.json"
+METRICS_FILE = "metrics.jsonl"
+CHECKPOINTS = "checkpoints"
+
+
+@dataclasses.dataclass(frozen=True)
+class RunDir:
+    """A run directory (see the module docstring): where its files are, reading and writing them.
+
+    Attributes:
+      path: the directory.
+    """
+
+    path: Path
+
+    def __post_init__(self):
+        object.__setattr__(self, "path", Path(self.path))
+
+    @property
+    def checkpoints(self) -> Path:
+        """The checkpoints directory."""
+        return self.path / CHECKPOINTS
+
+    def holds_run(self) -> bool:
+        """Whether the directory holds a run (at least one complete checkpoint)."""
+        from cacto_algo import checkpoint  # imports jax: not at this module's import (the CLI's start-up)
+
+        return bool(checkpoint.list_checkpoints(self.checkpoints))
+
+    def read_header(self) -> dict:
+        """config.json: {"task", "seed", "config", ...}.
+
+        Raises:
+          FileNotFoundError: the directory has no config.json.
+        """
+        return json.loads((self.path / CONFIG_FILE).read_text())
+
+    def read_metrics(self, iterations: int | None = None) -> list[dict]:
+        """The rows of metrics.jsonl ([] without one); with ``iterations``, only those of iterations 0 ..
+        iterations - 1 (a resumed run drops the rows written after its checkpoint)."""
+        path = self.path / METRICS_FILE
+        if not path.is_file():
+            return []
+        rows = [json.loads(line) for line in path.read_text().splitlines() if line.strip()]
+        return rows if iterations is None else [r for r in rows if r["iteration"] < iterations]
+
+    def start(self, header: dict, metrics: list[dict]) -> None:
+        """Write config.json (``header``), provenance.json, and metrics.jsonl holding ``metrics`` (the rows a
+        resumed run keeps; [] for a new run)."""
+        from cacto_algo.provenance import provenance
+
+        self.path.mkdir(parents=True, exist_ok=True)
+        write_json(self.path / CONFIG_FILE, header)
+        write_json(self.path / PROVENANCE_FILE, provenance())
+        with open(self.path / METRICS_FILE, "w") as f:
+            f.writelines(json.dumps(json_safe(r)) + "\n" for r in metrics)
+
+    def append_metrics(self, row: dict) -> None:
+        """Append one row to metrics.jsonl."""
+        with open(self.path / METRICS_FILE, "a") as f:
+            f.write(json.dumps(json_safe(row)) + "\n")
+
+
+def open_run(run_dir: str | os.PathLike | None, task_id: str, seed: int, config, resume: bool) -> RunDir | None:
+    """Check that a training call may use ``run_dir``; nothing is written.
+
+    Args:
+      run_dir: the run directory (None: a run that writes nothing).
+      task_id, seed, config: the run asked for (``config`` a CactoConfig).
+      resume: continue the run in ``run_dir`` if it holds one (a new run if it does not).
+
+    Returns:
+      The RunDir (None for ``run_dir=None``); ``.holds_run()`` says whether the call resumes.
+
+    Raises:
+      ValueError: ``resume`` without a ``run_dir``, or a resume that breaks :func:`check_resume`.
+      FileExistsError: ``run_dir`` holds a run and ``resume`` is False.
+    """
+    if run_dir is None:
+        if resume:
+            raise ValueError("resume=True needs a run_dir")
+        return None
+    rd = RunDir(run_dir)
+    if rd.holds_run():
+        if not resume:
+            raise FileExistsError(f"{rd.path} already holds a run; pass resume=True (--resume) or another run_dir")
+        check_resume(rd.read_header(), task_id, seed, config)
+    return rd
+
+
+#: The CactoConfig fields a resumed run may change: its budgets.
+RESUMABLE_FIELDS = ("total_updates", "max_minutes")
+
+
+def check_resume(saved: dict, task_id: str, seed: int, config) -> None:
+    """The resume rule: a run resumes with its own task, seed and configuration; only the budgets may change.
+
+    Args:
+      saved: the run's config.json (:meth:`RunDir.read_header`).
+      task_id, seed, config: those of the call that resumes it.
+
+    Raises:
+      ValueError: another task or seed, or a config that differs elsewhere (the message names the fields).
+    """
+    from cacto_algo.config import CactoConfig
+
+    if saved["task"] != task_id or saved["seed"] != seed:
+        raise ValueError(f"the run was {saved['task']} seed {saved['seed']}, not {task_id} seed {seed}")
+    old = json_safe(CactoConfig.from_dict(saved["config"]).to_dict())  # fields added since: their defaults
+    new = json_safe(config.to_dict())
+    old = {k: v for k, v in old.items() if k not in RESUMABLE_FIELDS}
+    new = {k: v for k, v in new.items() if k not in RESUMABLE_FIELDS}
+    if old != new:
+        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+        raise ValueError(f"cannot resume with another configuration (differs in {', '.join(diff)})")
+
+
+# ---- the iteration schedule ----------------------------------------------------------------------------------
+
+
+class Clock:
+    """A run's wall time, across resumes.
+
+    Args:
+      before: the seconds of the run's earlier sessions (``Progress.wall_seconds`` of its checkpoint).
+    """
+
+    def __init__(self, before: float = 0.0):
+        self.start = time.perf_counter() - before
+
+    def seconds(self) -> float:
+        """The run's wall time so far, earlier sessions included."""
+        return time.perf_counter() - self.start
+
+    def out_of_time(self, max_minutes: float | None) -> bool:
+        """Whether the wall-time budget ``max_minutes`` (None: none) is spent."""
+        return max_minutes is not None and self.seconds() / 60.0 >= max_minutes
+
+
+def iteration_updates(config, iteration: int, updates_done: int) -> int:
+    """K of iteration ``iteration``: the schedule's (``config.updates_at``), cut to the budget that is left."""
+    return min(config.updates_at(iteration), config.total_updates - updates_done)
+
+
+def evaluates(iteration: int, eval_every: int, last: bool) -> bool:
+    """Whether iteration ``iteration`` (0-based) ends with an evaluation: every ``eval_every`` iterations and at
+    the last."""
+    return (iteration + 1) % eval_every == 0 or last
+
+
+def progress_bar(total: int, initial: int, enabled: bool, desc: str = "updates"):
+    """The run's progress bar over its update budget (tqdm on stderr; disabled: a no-op bar)."""
+    from tqdm import tqdm
+
+    return tqdm(
+        total=total,
+        initial=initial,
+        unit="upd",
+        desc=desc,
+        file=sys.stderr,
+        disable=not enabled,
+        dynamic_ncols=True,
+        mininterval=1.0,
+    )
+
+
+__all__ = [
+    "SEED_LIMIT",
+    "RESUMABLE_FIELDS",
+    "Clock",
+    "RunDir",
+    "check_resume",
+    "check_seed",
+    "evaluates",
+    "iteration_updates",
+    "json_safe",
+    "open_run",
+    "progress_bar",
+    "write_json",
+]

@@ -28,7 +28,7 @@ import shutil
 from pathlib import Path
 
 from cacto_algo import buffer as replay
-from cacto_algo import checkpoint, training
+from cacto_algo import checkpoint, run, training
 
 #: The snapshot's own description (beside the run's files).
 MANIFEST = "snapshot.json"
@@ -66,9 +66,9 @@ def write(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
     for name in RUN_FILES:
         if (run_dir / name).is_file():
             shutil.copyfile(run_dir / name, out_dir / name)
-    with open(out_dir / "metrics.jsonl", "w") as f:
-        f.writelines(json.dumps(training._json_safe(r)) + "\n" for r in result.metrics)
-    training._write_json(
+    with open(out_dir / run.METRICS_FILE, "w") as f:
+        f.writelines(json.dumps(run.json_safe(r)) + "\n" for r in result.metrics)
+    run.write_json(
         out_dir / MANIFEST,
         {
             "source_run": str(run_dir),

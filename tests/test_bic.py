@@ -12,7 +12,7 @@ import optax
 import pytest
 
 from cacto_algo import buffer as replay
-from cacto_algo import losses, networks, sampling, training, update
+from cacto_algo import losses, networks, phase, sampling, update
 from cacto_algo.config import CactoConfig, NetworkConfig
 from tests.thirdparty.pendulum import DampedPendulum
 
@@ -221,20 +221,20 @@ def test_phase_start_states_from_the_actor():
     task, params = RightHalfPendulum(), RightHalfPendulum().default_params()
     config = CactoConfig(start_source="actor", start_sampling="uniform", std_critic=False, to_problems=40)
     controls = _constant_controls(task, 0.5)
-    x0s, pick = training.phase_start_states(task, params, config, 1, jax.random.PRNGKey(0), None, controls)
+    x0s, pick = phase.start_states(task, params, config, 1, jax.random.PRNGKey(0), None, controls)
     assert x0s.shape == (10, 3) and pick is None
     assert np.all(np.asarray(x0s)[:, 0] > 0) and np.all(np.asarray(x0s)[:, -1] == 0)  # feasible, restarted
     biased = dataclasses.replace(config, start_sampling="biased", std_critic=True, oversampling=2)
-    x0s, pick = training.phase_start_states(
+    x0s, pick = phase.start_states(
         task, params, biased, 1, jax.random.PRNGKey(0), _scores_by_theta(1.0), controls
     )
     assert np.all(np.asarray(x0s)[:, 0] > 0) and pick.candidates.shape[0] >= 20
     # the highest theta among the admissible visited states
     np.testing.assert_allclose(np.sort(pick.selected[:, 0]), np.sort(pick.candidates[pick.feasible, 0])[-10:])
     # the first phase draws from the distribution; a later one needs the actor
-    first, _ = training.phase_start_states(task, params, config, 0, jax.random.PRNGKey(0), None, None)
+    first, _ = phase.start_states(task, params, config, 0, jax.random.PRNGKey(0), None, None)
     assert first.shape == (40, 3)
     with pytest.raises(ValueError, match="actor_controls"):
-        training.phase_start_states(task, params, config, 1, jax.random.PRNGKey(0), None, None)
+        phase.start_states(task, params, config, 1, jax.random.PRNGKey(0), None, None)
     with pytest.raises(ValueError, match="start_source"):
         CactoConfig(start_source="replay")

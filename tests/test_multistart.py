@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import cacto_envs
-from cacto_algo import multistart, training
+from cacto_algo import multistart, phase
 from cacto_algo.config import CactoConfig
 from cacto_algo.trajopt import ILQRConfig, ILQRSolution
 from cacto_envs import functional
@@ -105,9 +105,9 @@ def test_phase_solve_explores_the_first_phase_unless_told_not_to():
     x0s = jnp.asarray([[0.0, 0.0], [1.0, 0.0]], jnp.float32)
     for first in (True, False):
         config = CactoConfig.for_task(task.id, to_explore=2, to_explore_first=first)
-        ilqr = training.phase_ilqr_config(task, config, "naive")
-        _, s0 = training.phase_solve(task, params, config, 0, x0s, None, ilqr, jax.random.PRNGKey(0))
-        _, s1 = training.phase_solve(task, params, config, 1, x0s, None, ilqr, jax.random.PRNGKey(0))
+        ilqr = phase.ilqr_config(task, config, "naive")
+        _, s0 = phase.solve(task, params, config, 0, x0s, None, ilqr, jax.random.PRNGKey(0))
+        _, s1 = phase.solve(task, params, config, 1, x0s, None, ilqr, jax.random.PRNGKey(0))
         assert s1["to_explored"] == 4
         assert s0.get("to_explored") == 4 if first else s0 == {}
     with pytest.raises(ValueError, match="to_explore"):

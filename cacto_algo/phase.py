@@ -1,0 +1,221 @@
+"""The TO phase of a CACTO iteration, the same for every training backend: start states, warm starts, one solve.
+
+TO phase i (docs/algorithm.md, "The loop", step 1), :func:`to_phase`:
+  1. start states (:func:`start_states`): N = ``config.to_problems`` from ``task.sample_initial_state`` in phase 0,
+     then N' = ``config.problems_at(i)``, uniform or biased by the std-critic (``sampling``), among candidates
+     from the start distribution or (``start_source="actor"``) the states the actor's rollouts visit;
+  2. warm starts (:func:`warm_starts`): phase 0 the naive warm start (``task.naive_controls``), later phases the
+     actor's closed-loop rollout (with ``to_warm_start_fallback``, the naive one where it is better);
+  3. one batched iLQR solve (:func:`solve`) with the budget of that warm start (:func:`ilqr_config`), with
+     ``to_explore`` random-prefix explorations per start state (``multistart``).
+The result is a :class:`Phase`; its successful solutions are the phase's targets (``buffer``), its
+:meth:`Phase.metrics` the TO fields of the iteration's metrics row.
+
+A backend supplies its actor and std-critic as two callables, so the phase is the same whatever computes them:
+``rollout`` (start states [B, n] -> physical controls [B, T, m], the actor's closed-loop rollout) and
+``log_variance`` (states [M, n] -> the std-critic's s(x) [M]).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from cacto_algo import multistart, sampling
+from cacto_algo.config import CactoConfig, ILQRConfig
+from cacto_algo.trajopt import ILQRSolution
+from cacto_envs import functional
+from cacto_envs.task import Params, Task
+
+Rollout = Callable[[jax.Array], jax.Array]
+LogVariance = Callable[[jax.Array], jax.Array]
+
+
+@dataclasses.dataclass(frozen=True)
+class Phase:
+    """What one TO phase gives the rest of the iteration.
+
+    Attributes:
+      iteration: the phase's iteration (0-based).
+      solution: the solutions [N_i] (with exploration, the best per start state).
+      keep: the success mask [N_i] (numpy bool): the solutions whose samples are the phase's targets.
+      key: the run's key after the phase (the next phase splits it).
+      warm_start: "naive" or "actor", the phase's warm start.
+      ilqr: the iLQR settings of the solve (``ilqr.max_iter`` is the phase's budget).
+      pick: the biased draw (``sampling.BiasedSample``: candidates, log-variances, selection), or None.
+      actor_share: the share of the actor's warm starts kept (:func:`warm_starts`); None in a naive phase.
+      explore: the exploration statistics of ``multistart.solve_explored`` ({} without exploration).
+      start_source: where the candidate start states came from: "distribution" or "actor".
+    """
+
+    iteration: int
+    solution: ILQRSolution
+    keep: np.ndarray
+    key: jax.Array
+    warm_start: str
+    ilqr: ILQRConfig
+    pick: sampling.BiasedSample | None
+    actor_share: float | None
+    explore: dict
+    start_source: str
+
+    @property
+    def solved(self) -> int:
+        """The TO problems the phase solved, exploratory solves included."""
+        return int(self.keep.size) + self.explore.get("to_explored", 0)
+
+    @property
+    def failed(self) -> int:
+        """The start states whose solve did not succeed (dropped)."""
+        return int((~self.keep).sum())
+
+    def metrics(self) -> dict:
+        """The TO fields of the iteration's metrics row (plain Python values; ``to_mean_cost`` None when no
+        solve succeeded; the ``bic_*`` log-variances only after a biased draw)."""
+        keep, sol = self.keep, self.solution
+        row = {
+            "to_batch": int(keep.size),
+            "to_success_rate": float(keep.mean()),
+            "to_warm_start": self.warm_start,
+            "to_start_sampling": "biased" if self.pick is not None else "uniform",
+            "to_start_source": self.start_source,
+            "to_max_iter": self.ilqr.max_iter,
+            "to_capped_rate": float(np.mean(~np.asarray(sol.converged))),
+            "to_mean_iterations": float(np.mean(np.asarray(sol.iterations))),
+            "to_mean_cost": float(np.mean(np.asarray(sol.cost)[keep])) if keep.any() else None,
+            **self.explore,
+        }
+        if self.pick is not None:
+            row["bic_selected_log_variance"] = float(np.mean(self.pick.selected_log_variance))
+            row["bic_candidates_log_variance"] = float(np.mean(self.pick.log_variance[self.pick.feasible]))
+        return row
+
+
+def to_phase(
+    task: Task,
+    params: Params,
+    config: CactoConfig,
+    iteration: int,
+    key: jax.Array,
+    rollout: Rollout,
+    log_variance: LogVariance | None,
+) -> Phase:
+    """Run TO phase ``iteration`` (see the module docstring).
+
+    Args:
+      task, params: the task.
+      config: the run's config (its phase section and ``std_critic``).
+      iteration: the phase's iteration (0-based).
+      key: the run's key before the phase; the phase splits it once and draws from the split-off key.
+      rollout: the actor's closed-loop rollout, start states [B, n] -> physical controls [B, T, m] (a jax or
+        numpy array); called only from phase 1 on.
+      log_variance: the std-critic, states [M, n] -> s(x) [M]; needed by biased phases only (else None).
+
+    Returns:
+      The Phase.
+    """
+    key, k_starts = jax.random.split(key)
+    x0s, pick = start_states(task, params, config, iteration, k_starts, log_variance, rollout)
+    warm, us_init, actor_share = "naive", None, None
+    if iteration > 0:
+        warm = "actor"
+        us_init, actor_share = warm_starts(task, params, config, x0s, rollout(x0s))
+    ilqr = ilqr_config(task, config, warm)
+    sol, explore = solve(task, params, config, iteration, x0s, us_init, ilqr, k_starts)
+    return Phase(
+        iteration=iteration,
+        solution=sol,
+        keep=np.asarray(sol.success),
+        key=key,
+        warm_start=warm,
+        ilqr=ilqr,
+        pick=pick,
+        actor_share=actor_share,
+        explore=explore,
+        start_source=config.start_source if iteration > 0 else "distribution",
+    )
+
+
+def solve(task: Task, params: Params, config: CactoConfig, iteration: int, x0s, us_init, ilqr, key):
+    """The batched solve of TO phase ``iteration``: (solutions [N_i], exploration stats).
+
+    From the phase's warm starts ``us_init`` (None: naive) with ``ilqr``; with ``config.to_explore`` > 0 (in the
+    first phase only if ``config.to_explore_first``), also from that many random-prefix warm starts per start
+    state with the naive budget, keeping the best (``multistart.solve_explored``; its key is derived from the
+    phase's start-state key ``key``, so the start states do not depend on ``to_explore``).
+    """
+    count = config.to_explore if iteration > 0 or config.to_explore_first else 0
+    return multistart.solve_explored(
+        task,
+        params,
+        x0s,
+        us_init,
+        ilqr,
+        count=count,
+        key=jax.random.fold_in(key, 1),
+        explore_config=ilqr_config(task, config, "naive"),
+    )
+
+
+def warm_starts(task: Task, params: Params, config: CactoConfig, x0s, actor_us) -> tuple[jax.Array, float]:
+    """The warm starts [N, T, m] of an actor-warm-started TO phase and the share of them that are the actor's.
+
+    The actor's rollouts ``actor_us``, except (``config.to_warm_start_fallback``) where the naive warm start
+    (``task.naive_controls``) has the lower objective or the actor's is not finite.
+    """
+    actor_us = jnp.asarray(actor_us)
+    if not config.to_warm_start_fallback:
+        return actor_us, 1.0
+    x0s = jnp.asarray(x0s, actor_us.dtype)
+    naive_us = jax.vmap(task.naive_controls, in_axes=(0, None))(x0s, params).astype(actor_us.dtype)
+    objective = jax.vmap(lambda x0, us: functional.objective(task, params, x0, us))
+    j_actor, j_naive = objective(x0s, actor_us), objective(x0s, naive_us)
+    use_actor = jnp.isfinite(j_actor) & (j_actor <= j_naive)
+    return jnp.where(use_actor[:, None, None], actor_us, naive_us), float(jnp.mean(use_actor))
+
+
+def start_states(
+    task: Task,
+    params: Params,
+    config: CactoConfig,
+    iteration: int,
+    key: jax.Array,
+    log_variance: LogVariance | None,
+    actor_controls: Rollout | None = None,
+):
+    """The start states of TO phase ``iteration``: (x0s [N_i, n], BiasedSample or None).
+
+    N_i = ``config.problems_at(iteration)``. The first phase draws from the start distribution. Later phases
+    draw their candidates from ``config.start_source``: the distribution, or ("actor") the states the actor's
+    rollouts ``actor_controls`` (start states [B, n] -> controls [B, T, m]) visit
+    (``sampling.actor_visited_states``); then uniform sampling keeps N_i of them, biased sampling the N_i
+    highest-variance feasible ones by ``log_variance`` (states [M, n] -> s [M]; the std-critic's).
+    """
+    n = config.problems_at(iteration)
+    if iteration == 0:
+        return sampling.uniform_start_states(task, params, key, n), None
+    draw = None
+    if config.start_source == "actor":
+        if actor_controls is None:
+            raise ValueError("start_source='actor' needs the actor's rollout (actor_controls)")
+        draw = sampling.actor_visited_states(task, params, actor_controls)
+    if config.start_sampling == "biased":
+        pick = sampling.biased_start_states(task, params, key, n, config.oversampling, log_variance, draw=draw)
+        return jnp.asarray(pick.selected), pick
+    if draw is not None:
+        return jnp.asarray(sampling.drawn_start_states(task, key, n, draw)), None
+    return sampling.uniform_start_states(task, params, key, n), None
+
+
+def ilqr_config(task: Task, config: CactoConfig, warm: str) -> ILQRConfig:
+    """The iLQR settings of a TO phase whose warm start is ``warm`` ("naive" or "actor"): the calibrated budget of
+    that warm start (``config.to_budget == "calibrated"``) or the naive one."""
+    budget = warm if config.to_budget == "calibrated" else "naive"
+    return ILQRConfig.for_task(task.id, warm_start=budget, compact=config.to_compaction)
+
+
+__all__ = ["Phase", "Rollout", "LogVariance", "to_phase", "start_states", "warm_starts", "solve", "ilqr_config"]
