@@ -1,9 +1,13 @@
 """Atomic, verified checkpoints of a training run: everything needed to resume bit-for-bit.
 
 A checkpoint is a directory ``<run>/checkpoints/ckpt_<iteration:06d>/`` with
-  state.npz      every leaf of the TrainState pytree (networks, optimizer states, replay buffer, RNG key),
+  state.npz      every array leaf of the state (networks, optimizer states, replay buffer, RNG key),
   manifest.json  the counters (iteration, updates, TO problems, wall time), the leaves' shapes and dtypes, the
-                 pytree structure, and the SHA-256 of state.npz.
+                 state's structure, and the SHA-256 of state.npz.
+The state is either a JAX pytree (the JAX loop's TrainState: every leaf an array, its structure checked against
+a template on load) or a :class:`HostState`, a tree of plain containers whose array leaves are numpy arrays and
+whose other leaves are JSON scalars (the TorchRL loop's state_dicts, tensors as numpy arrays): its structure,
+scalars included, is written into the manifest and rebuilt on load.
 It is written into a temporary sibling directory, flushed to disk, then renamed in one step, so a reader sees
 either the whole checkpoint or none of it; older ones beyond ``keep`` are removed only after the new one is in
 place. Loading re-hashes state.npz and checks every leaf against a freshly built template of the same config, so
@@ -34,6 +38,21 @@ PREFIX = "ckpt_"
 
 class CheckpointError(RuntimeError):
     """A checkpoint that cannot be used (missing, truncated, corrupt, or from another configuration)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class HostState:
+    """A state that is not a JAX pytree: nested dicts, lists and tuples of numpy arrays and JSON scalars.
+
+    Dict keys may be str or int (a torch optimizer's state is keyed by parameter index); the scalars are None,
+    bool, int, float or str. Tuples come back as tuples, lists as lists, every array as a numpy array of its
+    dtype and shape.
+
+    Attributes:
+      tree: the nested containers.
+    """
+
+    tree: object
 
 
 @dataclasses.dataclass(frozen=True)
@@ -74,6 +93,35 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
+def _encode(tree, arrays: list) -> object:
+    """The JSON structure of a HostState tree; its arrays are appended to ``arrays`` (the leaves' order)."""
+    if isinstance(tree, np.ndarray):
+        arrays.append(tree)
+        return {"leaf": len(arrays) - 1}
+    if isinstance(tree, dict):
+        for k in tree:
+            if not isinstance(k, (str, int)) or isinstance(k, bool):
+                raise TypeError(f"a HostState dict key must be a str or an int, got {k!r}")
+        return {"dict": [[k, _encode(v, arrays)] for k, v in tree.items()]}
+    if isinstance(tree, (list, tuple)):
+        return {"tuple" if isinstance(tree, tuple) else "list": [_encode(v, arrays) for v in tree]}
+    if tree is None or isinstance(tree, (bool, int, float, str)):
+        return {"value": tree}
+    raise TypeError(f"a HostState holds numpy arrays, containers and JSON scalars, not {type(tree).__name__}")
+
+
+def _decode(structure, arrays: list) -> object:
+    ((kind, body),) = structure.items()
+    if kind == "leaf":
+        return arrays[body]
+    if kind == "dict":
+        return {k: _decode(v, arrays) for k, v in body}
+    if kind in ("list", "tuple"):
+        items = [_decode(v, arrays) for v in body]
+        return tuple(items) if kind == "tuple" else items
+    return body
+
+
 def save(
     directory: str | os.PathLike,
     state,
@@ -82,11 +130,11 @@ def save(
     extra: dict | None = None,
     compress: bool = False,
 ) -> Path:
-    """Write ``state`` (any pytree of arrays) and ``progress`` as ``ckpt_<iteration>`` atomically.
+    """Write ``state`` and ``progress`` as ``ckpt_<iteration>`` atomically.
 
     Args:
       directory: the checkpoints directory (created if missing).
-      state: the TrainState pytree.
+      state: a JAX pytree of arrays (the TrainState) or a :class:`HostState`.
       progress: the counters; ``progress.iteration`` names the checkpoint.
       keep: how many checkpoints to keep (the newest).
       extra: JSON-ready metadata stored in the manifest (e.g. the resolved config).
@@ -98,7 +146,12 @@ def save(
     """
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
-    leaves, treedef = jax.tree_util.tree_flatten(state)
+    structure = None
+    if isinstance(state, HostState):
+        leaves = []
+        structure, treedef = _encode(state.tree, leaves), "host"
+    else:
+        leaves, treedef = jax.tree_util.tree_flatten(state)
     arrays = {f"leaf_{i:05d}": np.asarray(leaf) for i, leaf in enumerate(leaves)}
     final = directory / f"{PREFIX}{progress.iteration:06d}"
     tmp = directory / f".{final.name}.tmp-{os.getpid()}"
@@ -117,6 +170,8 @@ def save(
         "sha256": _sha256(tmp / "state.npz"),
         "extra": extra or {},
     }
+    if structure is not None:
+        manifest["structure"] = structure
     with open(tmp / "manifest.json", "w") as f:
         json.dump(manifest, f, indent=1)
         f.flush()
@@ -148,15 +203,21 @@ def read_manifest(path: str | os.PathLike) -> dict:
         raise CheckpointError(f"checkpoint {path}: unreadable manifest.json ({e})") from e
 
 
-def load(path: str | os.PathLike, template) -> tuple[object, Progress, dict]:
-    """Load a checkpoint into the structure of ``template`` (a pytree built the same way as the saved state).
+def load(path: str | os.PathLike, template=None) -> tuple[object, Progress, dict]:
+    """Load a checkpoint: a JAX pytree into the structure of ``template``, a HostState into its own.
+
+    Args:
+      path: the checkpoint directory.
+      template: for a pytree checkpoint, a pytree built the same way as the saved state (its leaves' shapes and
+        dtypes are checked; the state comes back as JAX arrays); None for a HostState checkpoint.
 
     Returns:
       (state, progress, extra).
 
     Raises:
-      CheckpointError: missing files, a hash mismatch (truncated or corrupt), or leaves that do not match the
-        template (another configuration or task).
+      CheckpointError: missing files, a hash mismatch (truncated or corrupt), leaves that do not match the
+        template (another configuration or task), or a template given for a HostState checkpoint (or none for a
+        pytree checkpoint).
     """
     path = Path(path)
     manifest = read_manifest(path)
@@ -167,14 +228,25 @@ def load(path: str | os.PathLike, template) -> tuple[object, Progress, dict]:
         raise CheckpointError(
             f"checkpoint {path}: state.npz does not match its recorded SHA-256 (truncated or corrupt)"
         )
-    t_leaves, t_treedef = jax.tree_util.tree_flatten(template)
-    if str(t_treedef) != manifest["treedef"] or len(t_leaves) != len(manifest["leaves"]):
-        raise CheckpointError(f"checkpoint {path}: its state has another structure than this configuration's")
+    host = "structure" in manifest
+    if host != (template is None):
+        what = "a host state: load it without a template" if host else "a pytree: loading it needs a template"
+        raise CheckpointError(f"checkpoint {path}: its state is {what}")
+    count = len(manifest["leaves"])
+    if not host:
+        t_leaves, t_treedef = jax.tree_util.tree_flatten(template)
+        if str(t_treedef) != manifest["treedef"] or len(t_leaves) != count:
+            raise CheckpointError(f"checkpoint {path}: its state has another structure than this configuration's")
     try:
         with np.load(npz) as data:
-            leaves = [data[f"leaf_{i:05d}"] for i in range(len(t_leaves))]
+            leaves = [data[f"leaf_{i:05d}"] for i in range(count)]
     except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as e:
         raise CheckpointError(f"checkpoint {path}: unreadable state.npz ({e})") from e
+    if host:
+        for i, (leaf, meta) in enumerate(zip(leaves, manifest["leaves"])):
+            if list(leaf.shape) != meta["shape"] or str(leaf.dtype) != meta["dtype"]:
+                raise CheckpointError(f"checkpoint {path}: leaf {i} does not match its manifest entry")
+        return HostState(_decode(manifest["structure"], leaves)), Progress(**manifest["progress"]), manifest["extra"]
     for i, (leaf, ref) in enumerate(zip(leaves, t_leaves)):
         ref = np.asarray(ref)
         if leaf.shape != ref.shape or leaf.dtype != ref.dtype:
@@ -186,8 +258,9 @@ def load(path: str | os.PathLike, template) -> tuple[object, Progress, dict]:
     return state, Progress(**manifest["progress"]), manifest.get("extra", {})
 
 
-def load_latest(directory: str | os.PathLike, template) -> tuple[object, Progress, dict, Path]:
-    """Load the newest checkpoint that verifies; warn about (and skip) newer ones that do not.
+def load_latest(directory: str | os.PathLike, template=None) -> tuple[object, Progress, dict, Path]:
+    """Load the newest checkpoint that verifies (:func:`load`, the same ``template``); warn about (and skip)
+    newer ones that do not.
 
     Raises:
       CheckpointError: no checkpoint in ``directory`` verifies.
@@ -207,4 +280,13 @@ def load_latest(directory: str | os.PathLike, template) -> tuple[object, Progres
     raise CheckpointError("no usable checkpoint: " + "; ".join(errors))
 
 
-__all__ = ["CheckpointError", "Progress", "save", "load", "load_latest", "list_checkpoints", "read_manifest"]
+__all__ = [
+    "CheckpointError",
+    "HostState",
+    "Progress",
+    "save",
+    "load",
+    "load_latest",
+    "list_checkpoints",
+    "read_manifest",
+]

@@ -332,6 +332,11 @@ def test_a_tiny_torchrl_run_trains_resumes_and_acts_in_the_env(tmp_path):
     assert [m["iteration"] for m in lines] == [0, 1]
     with pytest.raises(FileExistsError):
         trainer.train(TASK_ID, TINY, seed=0, run_dir=run_dir, progress=False)
+    # the resumed run is the uninterrupted one (its checkpoint restores every state_dict bit for bit)
+    straight = trainer.train(TASK_ID, TINY, seed=0, run_dir=tmp_path / "straight", progress=False)
+    assert test_train._drop_wall_clock(test_train._json_rows(straight.metrics)) == test_train._drop_wall_clock(
+        test_train._json_rows(rows)
+    )
     # the trained actor is a TorchRL policy acting in the env (TorchRL's Gym wrapper, its specs checked)
     env = GymEnv(TASK_ID)
     check_env_specs(env, seed=0)

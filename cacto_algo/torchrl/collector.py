@@ -5,25 +5,25 @@
         replay_buffer.extend(data)    # a torchrl.data.ReplayBuffer over a LazyTensorStorage
         ...                           # update phase
 
-Each item is one TO phase (reference/algorithm.md, steps 1 and 2; the JAX path is ``cacto_algo.training``):
+Each item is one TO phase (docs/algorithm.md, steps 1 and 2): ``cacto_algo.phase.to_phase``, the JAX loop's own
+phase, with the torch networks as its actor and std-critic:
   1. start states: N = ``config.to_problems`` uniform ones in the first phase, then N' = ``config.problems_at(i)``,
      uniform or (``config.start_sampling == "biased"``, which needs ``std_critic``) the N' highest-variance of
-     ``oversampling`` N' feasible candidates (``cacto_algo.training.phase_start_states``, the JAX path's own
-     draw, scored by the torch std-critic); with ``config.start_source == "actor"`` the candidates are the
-     states the policy's rollouts (below) visit;
+     ``oversampling`` N' feasible candidates, scored by the torch std-critic; with ``config.start_source ==
+     "actor"`` the candidates are the states the policy's rollouts (below) visit;
   2. warm starts: the naive warm start in the first phase (``task.naive_controls``), then the policy's closed-loop
-     rollout, computed in torch through the task's own hooks (``TorchTask``): obs_k = observation(x_k),
+     rollout (``cacto_algo.evaluate.policy_rollout`` of the policy as a host callable): obs_k = observation(x_k),
      a_k = clip(policy(obs_k), -1, 1), u_k = action_to_control(a_k), x_{k+1} = dynamics(x_k, u_k);
   3. one batched iLQR solve (``cacto_algo.trajopt.solve_batch``) with the calibrated budget of the warm start;
      with ``config.to_explore`` > 0 (in the first phase only if ``config.to_explore_first``), also from
-     random-prefix warm starts, keeping the best per start state (``cacto_algo.training.phase_solve``, the JAX
-     path's own); unsuccessful solves are dropped;
+     random-prefix warm starts, keeping the best per start state; unsuccessful solves are dropped;
   4. the TD(n) samples of every kept solution (``cacto_algo.buffer.td_targets``) as a TensorDict of batch size
      [S] with the keys of ``cacto_algo.torchrl.losses`` (state, observation, observation_jacobian, cost_to_go,
      bootstrap_observation, bootstrap_state, done, value_gradient, terminal), float32 on ``device``.
 A phase whose every solve failed yields an empty TensorDict (batch size [0]; a TorchRL ReplayBuffer refuses to
-extend by it, so skip it). ``last_phase`` describes the latest phase (batch, budget, success and capped rates,
-sampling, seconds).
+extend by it, so skip it). ``last_result`` is the latest phase's ``cacto_algo.phase.Phase``; ``last_phase`` its
+metrics fields (batch, budget, success and capped rates, sampling, seconds) with the phase index and the kept
+count.
 
 Randomness: the start states come from a JAX key derived from ``seed`` (split once per phase, as the JAX path
 does); ``state_dict`` / ``load_state_dict`` save and restore it with the phase counter, so a resumed run draws
@@ -44,8 +44,9 @@ from tensordict import TensorDict
 from tensordict.nn import TensorDictModule
 
 from cacto_algo import buffer as replay
-from cacto_algo import training
+from cacto_algo import evaluate, run
 from cacto_algo.config import CactoConfig
+from cacto_algo.phase import Phase, to_phase
 from cacto_envs.adapters.torch import TorchTask
 from cacto_envs.task import Params, Task
 
@@ -105,13 +106,13 @@ class TrajOptCollector:
             raise ValueError("start_sampling='biased' needs a std_critic module")
         if total_phases is not None and total_phases < 1:
             raise ValueError(f"total_phases must be >= 1 or None, got {total_phases}")
-        if not isinstance(seed, int) or seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {seed!r}")
+        seed = run.check_seed(seed)
         self.policy, self.std_critic, self.config = policy, std_critic, config
         self.total_phases, self.device = total_phases, torch.device(device)
         self.phase = 0
         self.key = jax.random.PRNGKey(seed)
         self.last_phase: dict = {}
+        self.last_result: Phase | None = None
 
     # ---- TorchRL's collector interface --------------------------------------------------------------------
     def __iter__(self):
@@ -142,25 +143,26 @@ class TrajOptCollector:
         self.key = jnp.asarray(np.asarray(state["key"]), jnp.uint32)
 
     # ---- one TO phase -----------------------------------------------------------------------------------------
-    def policy_controls(self, x0s: torch.Tensor) -> torch.Tensor:
-        """The policy's closed-loop rollout from ``x0s`` [B, n] (float32 torch): the physical controls [B, T, m]."""
-        tt, key = self.torch_task, self.policy.in_keys[0]
-        out_key = self.policy.out_keys[0]
-        x, us = x0s, []
+    def policy_actions(self, obs: np.ndarray) -> np.ndarray:
+        """The policy on a batch of observations [B, obs_dim] (numpy float32): its actions [B, m] (numpy)."""
+        td = TensorDict({self.policy.in_keys[0]: torch.as_tensor(obs)}, batch_size=obs.shape[:1])
         with torch.no_grad():
-            for _ in range(self.task.horizon):
-                td = TensorDict({key: tt.observation(x)}, batch_size=x.shape[:1])
-                action = self.policy(td).get(out_key).clamp(-1.0, 1.0)
-                u = tt.action_to_control(action)
-                us.append(u)
-                x = tt.dynamics(x, u)
-        return torch.stack(us, dim=1)
+            return self.policy(td).get(self.policy.out_keys[0]).numpy()
+
+    def policy_controls(self, x0s) -> torch.Tensor:
+        """The policy's closed-loop rollout from ``x0s`` [B, n]: the physical controls [B, T, m] (float32 torch).
+
+        ``cacto_algo.evaluate.policy_rollout`` with the policy as a host callable (:meth:`policy_actions`): the
+        task's own hooks step the states, the policy is called once per step on the batch.
+        """
+        return torch.as_tensor(self._actor_controls(x0s))
 
     def _actor_controls(self, x0s) -> np.ndarray:
-        return self.policy_controls(torch.as_tensor(np.asarray(x0s, np.float32))).numpy()
+        x0s = np.asarray(x0s, np.float32)
+        return evaluate.policy_rollout(self.task, self.policy_actions, x0s, self.params, host=True)
 
     def _log_variance(self, xs: jax.Array) -> np.ndarray:
-        obs = self.torch_task.observation(torch.as_tensor(np.asarray(xs, np.float32)))
+        obs = self.torch_task.observation(torch.from_numpy(np.array(xs, np.float32)))
         with torch.no_grad():
             td = TensorDict({self.std_critic.in_keys[0]: obs}, batch_size=obs.shape[:1])
             return self.std_critic(td).get(self.std_critic.out_keys[0]).reshape(-1).numpy()
@@ -169,18 +171,9 @@ class TrajOptCollector:
         """Run one TO phase and return its samples (see the module docstring)."""
         t0 = time.perf_counter()
         i, config, task, params = self.phase, self.config, self.task, self.params
-        self.key, k_starts = jax.random.split(self.key)
-        x0s, pick = training.phase_start_states(
-            task, params, config, i, k_starts, self._log_variance, self._actor_controls
-        )
-        warm, us_init = "naive", None
-        if i > 0:
-            warm = "actor"
-            us_init = jnp.asarray(self.policy_controls(torch.as_tensor(np.asarray(x0s, np.float32))).numpy())
-            us_init, _ = training.phase_warm_starts(task, params, config, x0s, us_init)
-        ilqr = training.phase_ilqr_config(task, config, warm)
-        sol, explore = training.phase_solve(task, params, config, i, x0s, us_init, ilqr, k_starts)
-        keep = np.asarray(sol.success)
+        log_variance = None if self.std_critic is None else self._log_variance
+        result = to_phase(task, params, config, i, self.key, self._actor_controls, log_variance)
+        self.key, sol, keep = result.key, result.solution, result.keep
         rows = jax.device_get(_targets(task, params, sol.xs, sol.us, sol.value_grad, n=config.td_n))
         mask = np.repeat(keep, task.horizon + 1)
         data = TensorDict(
@@ -193,24 +186,13 @@ class TrajOptCollector:
             batch_size=[int(mask.sum())],
             device=self.device,
         )
+        self.last_result = result
         self.last_phase = {
             "phase": i,
-            "to_batch": int(keep.size),
             "to_kept": int(keep.sum()),
-            "to_success_rate": float(keep.mean()),
-            "to_warm_start": warm,
-            "to_start_sampling": "biased" if pick is not None else "uniform",
-            "to_start_source": config.start_source if i > 0 else "distribution",
-            "to_max_iter": ilqr.max_iter,
-            "to_capped_rate": float(np.mean(~np.asarray(sol.converged))),
-            "to_mean_iterations": float(np.mean(np.asarray(sol.iterations))),
-            "to_mean_cost": float(np.mean(np.asarray(sol.cost)[keep])) if keep.any() else None,
+            **result.metrics(),
             "to_seconds": time.perf_counter() - t0,
-            **explore,
         }
-        if pick is not None:
-            self.last_phase["bic_selected_log_variance"] = float(np.mean(pick.selected_log_variance))
-            self.last_phase["bic_candidates_log_variance"] = float(np.mean(pick.log_variance[pick.feasible]))
         self.phase += 1
         return data
 

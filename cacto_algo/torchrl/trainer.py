@@ -16,14 +16,17 @@ algorithm ``cacto-bic-torchrl``):
   (``CactoLoss.loss_actor``), a soft update of the target critic (``SoftUpdate``, tau = ``target_rate``); then,
   with a std-critic, as many std-critic steps (``StdCriticLoss``) on fresh batches (drawn from every replay row with
   its TD error, computed once per phase since the critics are fixed in it: ``std_phase``); then the evaluation (the
-  actor's weights exported to the JAX actor, so the protocol's evaluation is the very code the JAX path uses) and
-  an atomic checkpoint (``run_dir/checkpoints/ckpt_NNNNNN.pt``: the networks, the loss modules with the target
-  critic, the optimizers, the replay buffer, the collector's key and the RNG of the batches).
+  actor's weights exported to the JAX actor, so the protocol's evaluation is the very code the JAX path uses), a
+  metrics row and an atomic checkpoint (``run_dir/checkpoints/ckpt_NNNNNN/``, ``cacto_algo.checkpoint``'s format:
+  the loss modules with the networks and the target critic, the optimizers, the replay buffer, the collector's key
+  and the RNG of the batches; ``cacto_algo.torchrl.checkpoints``). The run directory, the resume rule and the
+  budgets are ``cacto_algo.run``'s, as for the JAX loop.
 
 Differences from the JAX path, by construction: the batches come from a torch generator (seeded by ``seed``),
-the initial weights from torch's (the same distributions), the actor's rollouts for the warm starts run through
-``TorchTask`` one step at a time, and the SIREN uses ``torch.sin`` (the JAX path a fast polynomial sine, within
-2e-7). The loss maths is the same (tests/test_torchrl_components.py checks it against the JAX losses).
+the initial weights from torch's (the same distributions), the actor's rollouts for the warm starts call the torch
+policy once per step (``cacto_algo.evaluate.policy_rollout`` with a host policy), and the SIREN uses ``torch.sin``
+(the JAX path a fast polynomial sine, within 2e-7). The loss maths is the same (tests/test_torchrl_components.py
+checks it against the JAX losses).
 """
 
 from __future__ import annotations
@@ -31,7 +34,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
-import sys
 import time
 from pathlib import Path
 
@@ -41,8 +43,9 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import SoftUpdate
 
-from cacto_algo import networks, training
+from cacto_algo import checkpoint, networks, run, training
 from cacto_algo.config import CactoConfig
+from cacto_algo.torchrl import checkpoints
 from cacto_algo.torchrl.collector import TrajOptCollector
 from cacto_algo.torchrl.losses import SOBOLEV, VALUE, CactoLoss, StdCriticLoss
 from cacto_algo.torchrl.modules import CactoActor, CactoCritic, actor_module, critic_module
@@ -207,53 +210,8 @@ def _std_seed(seed: int, iteration: int) -> int:
     return (seed + 1) * 1_000_003 + iteration
 
 
-# ---- checkpoints ----------------------------------------------------------------------------------------------
-
-
-def _state(c: TorchRLComponents, progress: dict) -> dict:
-    opt = {"critic": c.critic_opt.state_dict(), "actor": c.actor_opt.state_dict()}
-    state = {
-        "loss": c.loss.state_dict(),
-        "optimizers": opt,
-        "buffer": c.buffer.state_dict(),
-        "buffer_rng": c.buffer._rng.get_state(),
-        "collector": c.collector.state_dict(),
-        "progress": progress,
-    }
-    if c.std_loss is not None:
-        state["std_loss"] = c.std_loss.state_dict()
-        opt["std"] = c.std_opt.state_dict()
-    return state
-
-
-def _restore(c: TorchRLComponents, state: dict) -> dict:
-    c.loss.load_state_dict(state["loss"])
-    c.critic_opt.load_state_dict(state["optimizers"]["critic"])
-    c.actor_opt.load_state_dict(state["optimizers"]["actor"])
-    c.buffer.load_state_dict(state["buffer"])
-    c.buffer._rng.set_state(state["buffer_rng"])
-    c.collector.load_state_dict(state["collector"])
-    if c.std_loss is not None:
-        c.std_loss.load_state_dict(state["std_loss"])
-        c.std_opt.load_state_dict(state["optimizers"]["std"])
-    return state["progress"]
-
-
-def save_checkpoint(directory: Path, c: TorchRLComponents, progress: dict, keep: int) -> Path:
-    """Write ``ckpt_<iteration>.pt`` atomically (a temporary file, then a rename); keep the newest ``keep``."""
-    directory.mkdir(parents=True, exist_ok=True)
-    path = directory / f"ckpt_{progress['iteration']:06d}.pt"
-    tmp = path.with_name(f".{path.name}.tmp")
-    torch.save(_state(c, progress), tmp)
-    os.replace(tmp, path)
-    for old in sorted(directory.glob("ckpt_*.pt"))[:-keep]:
-        old.unlink()
-    return path
-
-
-def _latest(directory: Path) -> Path | None:
-    found = sorted(directory.glob("ckpt_*.pt")) if directory.is_dir() else []
-    return found[-1] if found else None
+def _extra(task_id: str, seed: int) -> dict:
+    return {"task": task_id, "seed": seed, "algorithm": ALGORITHM}
 
 
 # ---- the loop ---------------------------------------------------------------------------------------------------
@@ -280,42 +238,24 @@ def train(
     ``callback(row, components)`` returning True stops training.
     """
     config = CactoConfig.for_task(task_id) if config is None else config
-    if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-        raise ValueError(f"seed must be a non-negative int, got {seed!r}")
-    if resume and run_dir is None:
-        raise ValueError("resume=True needs a run_dir")
+    seed = run.check_seed(seed)
+    rd = run.open_run(run_dir, task_id, seed, config, resume)
     c = build(task_id, config, seed)
     task, params = c.torch_task.task, c.torch_task.params
-    run_dir = None if run_dir is None else Path(run_dir)
-    prog = {"iteration": 0, "updates": 0, "to_problems": 0, "to_failed": 0, "wall_seconds": 0.0}
+    prog = checkpoint.Progress()
     metrics: list = []
-    if run_dir is not None:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        latest = _latest(run_dir / "checkpoints")
-        if latest is not None and not resume:
-            raise FileExistsError(f"{run_dir} already holds a run; pass resume=True or another run_dir")
-        saved = {"task": task_id, "seed": seed, "algorithm": ALGORITHM, "config": config.to_dict()}
-        if latest is not None:
-            old = json.loads((run_dir / "config.json").read_text())
-            budget = ("total_updates", "max_minutes")
-            strip = lambda d: {k: v for k, v in d["config"].items() if k not in budget}  # noqa: E731
-            if (old["task"], old["seed"]) != (task_id, seed) or strip(old) != strip(json.loads(json.dumps(saved))):
-                raise ValueError(f"{run_dir} holds another run (task, seed or config differ)")
-            prog = _restore(c, torch.load(latest, weights_only=False))
-            metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line]
-            metrics = [m for m in metrics if m["iteration"] < prog["iteration"]]
-        (run_dir / "config.json").write_text(json.dumps(saved, indent=1))
-        (run_dir / "metrics.jsonl").write_text("".join(json.dumps(training._json_safe(m)) + "\n" for m in metrics))
+    if rd is not None:
+        if rd.holds_run() or any(rd.checkpoints.glob("ckpt_*.pt")):
+            prog = checkpoints.load_latest(rd.checkpoints, c)
+            metrics = rd.read_metrics(prog.iteration)
+        rd.start({"task": task_id, "seed": seed, "algorithm": ALGORITHM, "config": config.to_dict()}, metrics)
     evalset = training.evaluation_set(task, params)
     final_eval = metrics[-1].get("eval", {}) if metrics else {}
-    from tqdm import tqdm
-
-    bar = tqdm(total=config.total_updates, initial=prog["updates"], unit="upd", desc="updates (torchrl)",
-               file=sys.stderr, disable=not progress, dynamic_ncols=True, mininterval=1.0)  # fmt: skip
-    t_start = time.perf_counter() - prog["wall_seconds"]
+    bar = run.progress_bar(config.total_updates, prog.updates, progress, desc="updates (torchrl)")
+    clock = run.Clock(prog.wall_seconds)
     try:
-        while prog["updates"] < config.total_updates:
-            i = prog["iteration"]
+        while prog.updates < config.total_updates:
+            i = prog.iteration
             data = c.collector.next()
             if data.batch_size[0] > 0:  # a phase whose every solve failed adds nothing
                 c.buffer.extend(data)
@@ -324,15 +264,14 @@ def train(
                     f"{task_id}: no TO solve has succeeded yet (phase {i}: 0 of {c.collector.last_phase['to_batch']}),"
                     " so there is nothing to train on; raise the iLQR budget or check the task's cost bound"
                 )
-            phase = c.collector.last_phase
-            k_i = min(config.updates_at(i), config.total_updates - prog["updates"])
+            phase, phase_row = c.collector.last_result, c.collector.last_phase
+            k_i = run.iteration_updates(config, i, prog.updates)
             t_upd, rows, stopped = time.perf_counter(), [], False
             for step in range(k_i):
                 rows.append(gradient_step(c))
                 if (step + 1) % config.chunk == 0 or step + 1 == k_i:
                     bar.update((step % config.chunk) + 1)
-                    minutes = (time.perf_counter() - t_start) / 60.0
-                    if config.max_minutes is not None and minutes >= config.max_minutes:
+                    if clock.out_of_time(config.max_minutes):
                         stopped = True
                         break
             done_steps = len(rows)
@@ -341,46 +280,46 @@ def train(
             if c.std_loss is not None:  # its batches: a generator of (seed, iteration), so a resume redraws them
                 std_metrics = std_phase(c, done_steps, torch.Generator().manual_seed(_std_seed(seed, i)))
             t_std = time.perf_counter() - t_std
-            prog = {
-                "iteration": i + 1,
-                "updates": prog["updates"] + done_steps,
-                "to_problems": prog["to_problems"] + phase["to_batch"] + phase.get("to_explored", 0),
-                "to_failed": prog["to_failed"] + phase["to_batch"] - phase["to_kept"],
-                "wall_seconds": time.perf_counter() - t_start,
-            }
-            last = stopped or prog["updates"] >= config.total_updates
+            prog = checkpoint.Progress(
+                iteration=i + 1,
+                updates=prog.updates + done_steps,
+                to_problems=prog.to_problems + phase.solved,
+                to_failed=prog.to_failed + phase.failed,
+                wall_seconds=clock.seconds(),
+            )
+            last = stopped or prog.updates >= config.total_updates
             row = {
                 "iteration": i,
-                "updates": prog["updates"],
-                "to_problems": prog["to_problems"],
-                "to_failed": prog["to_failed"],
-                **{k: v for k, v in phase.items() if k not in ("phase", "to_kept")},
+                "updates": prog.updates,
+                "to_problems": prog.to_problems,
+                "to_failed": prog.to_failed,
+                **phase.metrics(),
+                "to_seconds": phase_row["to_seconds"],
                 "update_seconds": t_upd,
                 "std_seconds": t_std,
                 "buffer_size": len(c.buffer),
                 **_mean_metrics(rows),
                 **_mean_metrics(std_metrics),
             }
-            if (i + 1) % config.eval_every == 0 or last:
+            if run.evaluates(i, config.eval_every, last):
                 policy = networks.make_policy(config.network, c.actor.jax_layers(), c.actor.jax_normalizer())
                 final_eval, _ = training.evaluate_actor(task, params, config, policy, evalset)
                 row["eval"] = final_eval
                 pol = final_eval["policy"]
                 bar.set_postfix(it=i, R=f"{pol['best_basin_rate']:.2f}", G=f"{pol['gap_closed']:.2f}", refresh=True)
-            prog["wall_seconds"] = time.perf_counter() - t_start
-            row["wall_seconds"] = prog["wall_seconds"]
+            prog = dataclasses.replace(prog, wall_seconds=clock.seconds())
+            row["wall_seconds"] = prog.wall_seconds
             metrics.append(row)
-            if run_dir is not None:
-                with open(run_dir / "metrics.jsonl", "a") as f:
-                    f.write(json.dumps(training._json_safe(row)) + "\n")
-                save_checkpoint(run_dir / "checkpoints", c, prog, config.keep_checkpoints)
+            if rd is not None:
+                rd.append_metrics(row)
+                checkpoints.save(rd.checkpoints, c, prog, config.keep_checkpoints, extra=_extra(task_id, seed))
             if callback is not None and callback(row, c):
                 break
             if last:
                 break
     finally:
         bar.close()
-    return TorchRLTrainResult(task_id, seed, config, c, metrics, final_eval, run_dir)
+    return TorchRLTrainResult(task_id, seed, config, c, metrics, final_eval, None if rd is None else rd.path)
 
 
 def main(argv: list[str] | None = None) -> None:
