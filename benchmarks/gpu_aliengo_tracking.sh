@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # CaT-PPO on the AlienGO tracking task (MJX) with GPU-sized batches, on an NVIDIA GPU:
 #   bash benchmarks/gpu_aliengo_tracking.sh [MINUTES]      # from the repository root, on the GPU machine
-# Writes runs/aliengo-tracking-gpu/ (checkpoint.pkl; rerunning resumes it) and
+# Writes runs/aliengo-tracking-gpu/ (checkpoints/; rerunning resumes it) and
 # benchmarks/results/aliengo_tracking_gpu.json (+ plots/aliengo_tracking_gpu/learning_curve.png).
 # The same script as the CPU run (benchmarks/aliengo_tracking.py), with 4096 envs and 98 304 env steps per
 # training step (Brax's locomotion sizes). NOT RUN: no GPU was lent to the session that wrote it; the CPU curve

@@ -37,7 +37,7 @@ def setup():
 def test_policy_alone_is_the_first_control_of_the_policy_rollout(setup):
     task, params, x0s, _ = setup
     us = controllers.policy_alone(task, params, _policy)(x0s)
-    rollout = evaluate.policy_warm_starts(task, _policy, x0s, params)
+    rollout = evaluate.policy_rollout(task, _policy, x0s, params)
     np.testing.assert_allclose(np.asarray(us), np.asarray(rollout[:, 0]), rtol=1e-6, atol=1e-6)
     low, high = task.control_bounds(params)
     assert bool(jnp.all((us >= low - 1e-6) & (us <= high + 1e-6)))
@@ -50,7 +50,7 @@ def test_the_mpc_controllers_apply_the_first_control_of_their_plans(setup):
     assert tuple(named) == controllers.CONTROLLERS
     warm, naive = named[controllers.POLICY_WARM_TO], named[controllers.NAIVE_TO]
     expected_warm = solve_batch(
-        task, x0s, evaluate.policy_warm_starts(task, _policy, x0s, params), params=params, config=tiny
+        task, x0s, evaluate.policy_rollout(task, _policy, x0s, params), params=params, config=tiny
     )
     expected_naive = solve_batch(task, x0s, None, params=params, config=tiny)
     np.testing.assert_array_equal(np.asarray(warm(x0s)), np.asarray(expected_warm.us[:, 0]))
@@ -142,7 +142,7 @@ def test_plans_compare_naive_and_policy_warm_to_under_one_budget(setup):
     task, params, x0s, _ = setup
     rows = planner_eval.plans(task, params, _policy, x0s)
     assert set(rows) == {"naive TO", "policy-warm-started TO", "policy alone"}
-    rollout = evaluate.policy_warm_starts(task, _policy, x0s, params)
+    rollout = evaluate.policy_rollout(task, _policy, x0s, params)
     np.testing.assert_array_equal(rows["policy alone"]["_trajectories"][1], np.asarray(rollout))
     for name in ("naive TO", "policy-warm-started TO"):
         assert 0.0 <= rows[name]["to_success_rate"] <= 1.0

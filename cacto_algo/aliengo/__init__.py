@@ -10,6 +10,8 @@ task CactoAlienGoTracking-v0, the hierarchy env CactoAlienGo-v0); this package i
 - :mod:`~cacto_algo.aliengo.plan_pool`: a planner policy's walks as trot plans, to train the tracker on;
 - :mod:`~cacto_algo.aliengo.planner_eval`: the window plans compared (naive TO, policy-warm TO, the policy), and
   a planner run's training curve;
+- :mod:`~cacto_algo.aliengo.actor_diagnosis`: why CACTO-BIC's actor does not learn the planner's gait (one TO
+  dataset, three learners);
 - :mod:`~cacto_algo.aliengo.episodes`: episodes of the hierarchy env CactoAlienGo-v0 and their summary;
 - :mod:`~cacto_algo.aliengo.tracker`: the tracker's CaT spec, PPO settings and networks;
 - :mod:`~cacto_algo.aliengo.tracker_train`: its training (epochs under a wall-time budget, checkpoints, resume);

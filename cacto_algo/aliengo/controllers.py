@@ -46,22 +46,16 @@ NAIVE_TO = "naive TO"
 CONTROLLERS = (POLICY_ALONE, POLICY_WARM_TO, NAIVE_TO)
 
 
-def _policy_controls(task, params, policy) -> BatchController:
-    # the same map as cacto_algo.evaluate's policy rollout, one step of it
-    observe = jax.vmap(task.observation, in_axes=(0, None))
-    to_control = jax.vmap(lambda a: functional.action_to_control(task, params, a))
-    return jax.jit(lambda xs: to_control(jnp.clip(policy(observe(xs, params)), -1.0, 1.0)))
-
-
 def policy_alone(task, params, policy) -> BatchController:
-    """The policy as a batch controller: a jitted states [B, n] -> physical controls [B, m].
+    """The policy as a batch controller: a jitted states [B, n] -> physical controls [B, m]
+    (``cacto_algo.evaluate.policy_controls``: one step of the policy's closed-loop rollout).
 
     Args:
       task: the planner task.
       params: its parameters.
       policy: a JAX policy, observations [B, obs_dim] -> actions [B, m] (e.g. ``TrainResult.policy()``).
     """
-    return _policy_controls(task, params, policy)
+    return evaluate.policy_controls(task, params, policy)
 
 
 class MPCController:
@@ -71,7 +65,7 @@ class MPCController:
       task: the planner task (its dynamics and costs; its horizon is the planning window unless ``horizon``).
       params: its parameters.
       policy: warm-start every solve with this policy's closed-loop rollout over the window
-        (``cacto_algo.evaluate``'s rollout of it); None: the naive warm start.
+        (``cacto_algo.evaluate.policy_rollout``); None: the naive warm start.
       horizon: the planning window in phases; None keeps the task's. Another value solves on
         ``cacto_envs.make_task(task.id, horizon=horizon)`` (the same dynamics and costs, a longer window).
       config: the iLQR settings; None: the task's calibrated naive budget.
@@ -94,7 +88,7 @@ class MPCController:
     def solve(self, xs: jax.Array) -> ILQRSolution:
         """The window's plans from states xs [B, n] (the whole iLQR solution)."""
         task, params = self.window_task, self.params
-        us_init = None if self.policy is None else evaluate.policy_warm_starts(task, self.policy, xs, params)
+        us_init = None if self.policy is None else evaluate.policy_rollout(task, self.policy, xs, params)
         solution = solve_batch(task, xs, us_init, params=params, config=self.config)
         self.success_rates.append(float(np.mean(np.asarray(solution.success))))
         return solution

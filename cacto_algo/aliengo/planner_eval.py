@@ -36,7 +36,7 @@ def plans(task, params, policy, x0s) -> dict:
     config = evaluate.default_config(task)
     naive = evaluate.solve_from_warm_starts(task, x0s, None, params, config=config)
     warm = evaluate.warmstart_costs(task, policy, x0s, params, config=config)
-    us_policy = np.asarray(evaluate.policy_warm_starts(task, policy, x0s, params))
+    us_policy = np.asarray(evaluate.policy_rollout(task, policy, x0s, params))
     xs_policy = np.asarray(jax.vmap(lambda x0, us: functional.rollout(task, params, x0, us))(x0s, us_policy))
     rows = {}
     for name, xs, us, cost in (
