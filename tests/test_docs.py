@@ -125,3 +125,21 @@ def test_the_link_checker_sees_links():
         "b.png",
     ]
     assert "defaults-and-the-measurements-behind-them" in headings(ROOT / "docs" / "algorithm.md")
+
+
+def test_every_library_module_has_an_api_page():
+    documented = set()
+    for page in (ROOT / "docs" / "api").glob("*.md"):
+        documented |= set(re.findall(r"^::: ([\w.]+)\s*$", page.read_text(), flags=re.M))
+    modules = set()
+    for package in ("cacto_envs", "cacto_algo"):
+        for path in (ROOT / package).rglob("*.py"):
+            parts = path.relative_to(ROOT).with_suffix("").parts
+            if parts[-1] == "__init__":
+                parts = parts[:-1]
+            if not any(part.startswith("_") for part in parts) and path.stat().st_size:
+                modules.add(".".join(parts))
+    missing = sorted(modules - documented)
+    assert not missing, f"no `::: module` block in docs/api/*.md for {missing}: add them to the page of their package"
+    stale = sorted(documented - modules)
+    assert not stale, f"docs/api/*.md documents modules that do not exist: {stale}"
