@@ -5,8 +5,8 @@ y in {-5, -4, ..., 5} of the Hard Region (176 points), at rest, t = 0; for the m
 end-effector space and mapped to joints by inverse kinematics, for the car the heading is drawn from a fixed
 seed. Infeasible points are skipped and counted, never scored with a placeholder value.
 
-For each feasible point i a provider (a policy rolled out in closed loop, or a fixed control sequence) gives
-a warm start; iLQR solves the TO problem from it and J_i is the cost it reaches. The scores (``score``):
+For each feasible point i a provider (a policy rolled out in closed loop, ``policy_rollout``, or a fixed control
+sequence) gives a warm start; iLQR solves the TO problem from it and J_i is the cost it reaches. The scores (``score``):
   mean cost    mean_i J_i over the feasible grid (the papers' metric);
   R            best-basin rate: the share of points with J_i <= J_best,i + max(1% |J_best,i|, 0.5), where
                J_best,i is the best cost known at point i (``ReferenceOptimum``, from
@@ -155,9 +155,7 @@ def _rollout_scan(task: Task, policy: Partial, params: Params, x0s: jax.Array) -
     return jnp.swapaxes(us, 0, 1)
 
 
-@functools.partial(jax.jit, static_argnames=("task",))
-def _host_observe(task: Task, params: Params, xs: jax.Array) -> jax.Array:
-    return _observe(task, params, xs)
+_host_observe = jax.jit(_observe, static_argnames=("task",))
 
 
 @functools.partial(jax.jit, static_argnames=("task",))
