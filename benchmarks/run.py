@@ -119,12 +119,10 @@ def evaluate_policy(task, params, evalset, policy):
     from cacto_algo import evaluate
 
     ilqr = evaluate.default_config(task, compact=False)  # as cacto_algo.training evaluates
-    jax_policy = getattr(policy, "jax_policy", None)
-    if jax_policy is not None:  # a JAX policy: the jitted rollout
-        result = evaluate.warmstart_costs(task, jax_policy(), evalset.x0s, params, config=ilqr)
-    else:
-        us = evaluate.policy_rollout(task, policy, evalset.x0s, params, host=True)
-        result = evaluate.solve_from_warm_starts(task, evalset.x0s, us, params, ilqr)
+    jax_policy = getattr(policy, "jax_policy", None)  # a JAX policy is rolled out in one jitted scan
+    host = jax_policy is None
+    rollout_policy = policy if host else jax_policy()
+    result = evaluate.warmstart_costs(task, rollout_policy, evalset.x0s, params, config=ilqr, host=host)
     return evaluate.score(result, evalset.reference), result
 
 

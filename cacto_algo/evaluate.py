@@ -285,18 +285,22 @@ def warmstart_costs(
     x0s,
     params: Params | None = None,
     config: ILQRConfig | None = None,
+    *,
+    host: bool = False,
 ) -> WarmStartResult:
     """The protocol's measurement of a policy: rollout -> warm start -> iLQR -> the TO cost per start state.
 
     Args:
       task: any cacto task.
-      policy: a JAX policy, see :func:`policy_rollout` (pass a ``Partial`` to avoid recompiling the rollout).
+      policy: a JAX policy, or a host one with ``host=True``; see :func:`policy_rollout` (pass a JAX policy as a
+        ``Partial`` to avoid recompiling the rollout).
       x0s: start states [K, n], e.g. ``hard_region_grid(task).x0s``.
       params: task params (default ``task.default_params()``).
       config: iLQR settings; default :func:`default_config`.
+      host: whether ``policy`` is a host callable (numpy in, numpy out).
     """
     start = time.perf_counter()
-    us_init = policy_rollout(task, policy, x0s, params)
+    us_init = policy_rollout(task, policy, x0s, params, host=host)
     result = solve_from_warm_starts(task, x0s, us_init, params, config)
     return dataclasses.replace(result, seconds=time.perf_counter() - start)
 
