@@ -601,4 +601,4 @@ class BraxSAC(_BraxBaseline):
             )
 
 
-__all__ = ["HYPERPARAMS", "BraxPPO", "BraxSAC", "BraxPolicy"]
+__all__ = ["HYPERPARAMS", "BraxPPO", "BraxSAC", "BraxPolicy", "EpochSchedule"]
