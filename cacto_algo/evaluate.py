@@ -206,11 +206,6 @@ def policy_rollout(task: Task, policy, x0s, params: Params | None = None, *, hos
     return np.stack(controls, axis=1)
 
 
-def policy_warm_starts(task: Task, policy: Policy, x0s, params: Params | None = None) -> jax.Array:
-    """Deprecated: ``policy_rollout(task, policy, x0s, params)`` (the JAX path), kept until its callers move."""
-    return policy_rollout(task, policy, x0s, params)
-
-
 @functools.partial(jax.jit, static_argnames=("task",))
 def _objectives(task: Task, params: Params, x0s: jax.Array, us: jax.Array) -> jax.Array:
     return jax.vmap(lambda x0, u: functional.objective(task, params, x0, u))(x0s, us)
