@@ -32,10 +32,12 @@ arguments (one rule for every backend) and calls ``fit``.
 from __future__ import annotations
 
 import abc
+import contextlib
 import dataclasses
 import math
 import os
-from collections.abc import Callable
+import time
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
 import numpy as np
@@ -97,6 +99,28 @@ class Checkpoint:
     updates: int
     wall_seconds: float
     final: bool = False
+
+
+class TrainingClock:
+    """Training wall time (``Checkpoint.wall_seconds``): since construction, minus the time spent inside
+    :meth:`paused` blocks (a checkpoint's snapshot, its saving, the user's callback)."""
+
+    def __init__(self):
+        self._start = time.perf_counter()
+        self._paused = 0.0
+
+    def elapsed(self) -> float:
+        """The training seconds so far."""
+        return time.perf_counter() - self._start - self._paused
+
+    @contextlib.contextmanager
+    def paused(self) -> Iterator[None]:
+        """A block whose time is not training time."""
+        t0 = time.perf_counter()
+        try:
+            yield
+        finally:
+            self._paused += time.perf_counter() - t0
 
 
 class Policy(abc.ABC):
@@ -199,4 +223,4 @@ class Baseline(abc.ABC):
         """
 
 
-__all__ = ["EPISODE_DISCOUNT", "Budget", "Checkpoint", "Policy", "Callback", "Baseline"]
+__all__ = ["EPISODE_DISCOUNT", "Budget", "Checkpoint", "TrainingClock", "Policy", "Callback", "Baseline"]

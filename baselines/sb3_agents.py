@@ -52,7 +52,6 @@ import io
 import json
 import os
 import pickle
-import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -69,7 +68,7 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import cacto_envs
-from baselines.api import EPISODE_DISCOUNT, Baseline, Budget, Callback, Checkpoint, Policy
+from baselines.api import EPISODE_DISCOUNT, Baseline, Budget, Callback, Checkpoint, Policy, TrainingClock
 
 # ---- the hyperparameter table ------------------------------------------------------------------------------------
 
@@ -324,20 +323,6 @@ def _snapshot(model: BaseAlgorithm, algorithm: str, task_id: str, vec_normalize:
 # ---- budget and checkpoints ----------------------------------------------------------------------------------------
 
 
-class _TrainingClock:
-    """Training wall time: since construction, minus the excluded (checkpoint) intervals."""
-
-    def __init__(self):
-        self._start = time.perf_counter()
-        self._excluded = 0.0
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self._start - self._excluded
-
-    def exclude(self, seconds: float) -> None:
-        self._excluded += seconds
-
-
 class _BudgetCallback(BaseCallback):
     """Stops SB3's ``learn`` at the budget and runs the checkpoints (see the module docstring).
 
@@ -358,7 +343,7 @@ class _BudgetCallback(BaseCallback):
     def __init__(
         self,
         budget: Budget,
-        clock: _TrainingClock,
+        clock: TrainingClock,
         user_callback: Callback | None,
         run_dir: Path | None,
         snapshot: Callable[[BaseAlgorithm], SB3Policy],
@@ -400,8 +385,7 @@ class _BudgetCallback(BaseCallback):
 
     def checkpoint(self, wall: float, final: bool) -> bool:
         """Snapshot, save to run_dir, call the user; returns whether the user asked to stop."""
-        t0 = time.perf_counter()
-        try:
+        with self.clock.paused():
             ckpt = Checkpoint(int(self.num_timesteps), int(self.updates[0]), wall, final=final)
             policy = self.snapshot(self.model)
             if self.run_dir is not None:
@@ -411,8 +395,6 @@ class _BudgetCallback(BaseCallback):
             self.policy_at_stop = policy
             self.finished = final or stop
             return stop
-        finally:
-            self.clock.exclude(time.perf_counter() - t0)
 
 
 # ---- the baselines -------------------------------------------------------------------------------------------------
@@ -453,7 +435,7 @@ class _SB3Baseline(Baseline):
         Returns:
           The policy at the end of training (a snapshot, as given to the last callback).
         """
-        clock = _TrainingClock()
+        clock = TrainingClock()
         hp = hyperparameters
         threads = torch.get_num_threads()
         if hp.get("torch_num_threads"):

@@ -57,12 +57,10 @@ further callback); the final callback (``final=True``) comes when a budget is re
 
 from __future__ import annotations
 
-import contextlib
 import copy
 import json
 import math
 import os
-import time
 import warnings
 from pathlib import Path
 from typing import Any
@@ -82,7 +80,7 @@ from torchrl.objectives import ClipPPOLoss, SACLoss, SoftUpdate
 from torchrl.objectives.value import GAE
 
 import cacto_envs  # noqa: F401  (registers the Cacto* Gymnasium ids)
-from baselines.api import EPISODE_DISCOUNT, Baseline, Budget, Callback, Checkpoint, Policy
+from baselines.api import EPISODE_DISCOUNT, Baseline, Budget, Callback, Checkpoint, Policy, TrainingClock
 from cacto_envs.registry import task_spec
 
 # ---- the hyperparameter table ------------------------------------------------------------------------------------
@@ -390,29 +388,10 @@ class TorchRLPolicy(Policy):
 # ---- training: shared machinery --------------------------------------------------------------------------------
 
 
-class _Clock:
-    """Training wall time: perf_counter since start, minus the time spent inside :meth:`paused` blocks."""
-
-    def __init__(self):
-        self._start = time.perf_counter()
-        self._paused = 0.0
-
-    def elapsed(self) -> float:
-        return time.perf_counter() - self._start - self._paused
-
-    @contextlib.contextmanager
-    def paused(self):
-        t0 = time.perf_counter()
-        try:
-            yield
-        finally:
-            self._paused += time.perf_counter() - t0
-
-
 class _Schedule:
     """When a run checkpoints and stops, for one Budget (see the module docstring)."""
 
-    def __init__(self, budget: Budget, clock: _Clock):
+    def __init__(self, budget: Budget, clock: TrainingClock):
         self.budget = budget
         self.clock = clock
         steps = budget.checkpoint_steps()
@@ -549,7 +528,7 @@ class _TorchRLBaseline(Baseline):
             torch.set_num_threads(threads)
 
     def _train(self, task_id, seed, budget, hp, callback, run_dir) -> TorchRLPolicy:
-        clock = _Clock()
+        clock = TrainingClock()
         schedule = _Schedule(budget, clock)
         env, vecnorm = _make_env(task_id, hp)
         env.set_seed(seed)
