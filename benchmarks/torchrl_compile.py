@@ -26,7 +26,6 @@ Writes ``benchmarks/results/torchrl_compile_cpu.json``.
 from __future__ import annotations
 
 import argparse
-import dataclasses
 import statistics
 import time
 from pathlib import Path
@@ -115,7 +114,7 @@ def main(task_id: str, rounds: int, steps: int, out: Path = OUT) -> dict:
     c.loss.task.action_step = action_step
 
     # what one update costs besides its arithmetic: the same loop at batch 8
-    small = trainer.build(task_id, dataclasses.replace(config, batch_size=8), seed=0)
+    small = trainer.build(task_id, config.replace(batch_size=8), seed=0)
     small.buffer.extend(data)
     [trainer.gradient_step(small) for _ in range(5)]
     batch8 = statistics.median(

@@ -87,7 +87,11 @@ def main(task_id: str, jax_steps: int, torch_steps: int, repeats: int, out: Path
     std_rows_seconds = _best(lambda: trainer.std_rows(c, generator), repeats)
     result = {
         "task": task_id,
-        "config": {"batch_size": config.batch_size, "network": config.to_dict()["network"], "critic_loss": "sobolev"},
+        "config": {
+            "batch_size": config.batch_size,
+            "network": config.to_dict()["update"]["network"],
+            "critic_loss": "sobolev",
+        },
         "replay_rows": int(data.batch_size[0]),
         "jax_steps": jax_steps,
         "torch_steps": torch_steps,

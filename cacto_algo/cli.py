@@ -129,7 +129,7 @@ def _train_config(args: argparse.Namespace, task, out: Path, resuming: bool):
     budget = {k: v for k, v in overrides.items() if k in run.RESUMABLE_FIELDS}
     if "total_updates" in budget and "max_minutes" not in budget:
         budget["max_minutes"] = None  # a new update budget lifts the old time limit
-    return dataclasses.replace(base, **budget), saved["seed"]
+    return base.replace(**budget), saved["seed"]
 
 
 def _evaluation_kind(task) -> str:
@@ -319,14 +319,14 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--resume",
         action="store_true",
-        help="continue the run in --out from its last checkpoint (a fresh run if there is none); only the "
-        "budget flags may change; --updates alone lifts the old --minutes",
+        help="continue the run in --out from its last checkpoint (a fresh run if there is none); only "
+        "--updates, --minutes and --eval-every may change; --updates alone lifts the old --minutes",
     )
     train.add_argument(
         "--init-from",
         metavar="SNAPSHOT",
         help="continue a snapshot (`cacto snapshot`): copy it into --out (which must hold no run) and resume it "
-        "there; only the budget flags may change",
+        "there; only --updates, --minutes and --eval-every may change",
     )
     train.add_argument("--no-progress", action="store_true", help="no progress bar")
     train.add_argument("--no-plots", action="store_true", help="do not write plots/")

@@ -1,8 +1,12 @@
 """Frozen configuration dataclasses of the algorithm library.
 
 Every config is a frozen (hashable) dataclass, so it can be a static argument of ``jax.jit`` and be written
-next to a result as plain JSON (``dataclasses.asdict``). Per-task defaults live in data tables
-(``cacto_algo.trajopt_defaults``), never in importable config modules.
+next to a result as plain JSON. Per-task defaults live in data tables (``cacto_algo.trajopt_defaults``,
+``cacto_algo.algo_defaults``), never in importable config modules. A CACTO run's :class:`CactoConfig` is split by
+who reads it: :class:`PhaseConfig` (the TO phases, the targets, the iteration schedule), :class:`UpdateConfig` (the
+update step, and the only static argument of its compiled functions) and :class:`RunConfig` (the budgets, the only
+section a resumed run may change). Why each default is what it is: docs/algorithm.md, "Defaults and the
+measurements behind them".
 """
 
 from __future__ import annotations
@@ -12,9 +16,8 @@ import math
 
 WarmStart = str  # "naive" (zero controls) or "actor" (a rollout of the current policy)
 
-#: The step sizes the iLQR line search tries at once: 8 log-spaced from 1 down to 10^-3.5. The Newton step of
-#: the navigation costs often overshoots by 10-1000x (the soft (u/u_max)^8 wall, clipped negative curvature);
-#: with halvings down to 1/128 only, 80% of the point-mass problems stalled far from a minimum.
+#: The step sizes the iLQR line search tries at once: 8 log-spaced from 1 down to 10^-3.5 (why this default:
+#: docs/algorithm.md).
 DEFAULT_STEP_SIZES = tuple(10.0 ** (-0.5 * i) for i in range(8))
 
 
@@ -129,8 +132,8 @@ class NetworkConfig:
       critic_activation: "siren" (sine, CACTO-SL's choice), "relu" (the original CACTO) or "elu".
       siren_omega0: SIREN's frequency omega_0: hidden layers compute sin(omega_0 (W h + b)).
       siren_c: SIREN's init constant: kernels ~ U(+-sqrt(c / fan_in) / omega_0).
-      fast_sine: SIREN uses ``networks.sine`` (fused polynomial, 18x XLA's CPU sin, |error| < 2e-7);
-        False uses ``jnp.sin`` (for comparison, or a backend whose sin is fast).
+      fast_sine: SIREN uses ``networks.sine`` (a fused polynomial, |error| < 2e-7); False uses ``jnp.sin`` (why
+        this default: docs/algorithm.md).
       actor_widths: hidden widths of the actor (reference: 256, 256).
       actor_leaky_slope: the actor's leaky-ReLU slope (reference: 0.3). The output is tanh(.), the Gymnasium
         action in [-1, 1]^m, mapped linearly to the physical bounds (tanh * u_max for symmetric bounds).
@@ -156,179 +159,139 @@ class NetworkConfig:
             raise ValueError("siren_omega0 and siren_c must be > 0")
 
 
-@dataclasses.dataclass(frozen=True)
-class CactoConfig:
-    """One CACTO-family training run (``cacto_algo.train``). Build it with :meth:`for_task`.
+def _check_choice(value, name: str, options: tuple) -> None:
+    if value not in options:
+        raise ValueError(f"{name} must be one of {options}, got {value!r}")
 
-    The configurations of the papers differ only in these fields:
-      * ``cacto``     (CACTO, RA-L 2023): ReLU critic, plain value loss, N uniform start states per iteration.
-      * ``cacto-sl``  (CACTO-SL, L4DC 2024): SIREN critic, Sobolev loss (value + value-gradient matching).
-      * ``cacto-bic`` (CACTO-BIC, the default): CACTO-SL plus a std-critic, and from the second iteration on
-        N' = 25% of N start states, the highest-variance of 10 N' feasible candidates (biased initial conditions).
-      The paper's ablation "reduced batches, uniform start states" is ``cacto-bic`` with
-      ``start_sampling="uniform", std_critic=False``.
+
+def _check_positive_ints(section, names: tuple) -> None:
+    for name in names:
+        value = getattr(section, name)
+        if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            raise ValueError(f"{name} must be a positive int, got {value!r}")
+
+
+def _check_bools(section, names: tuple) -> None:
+    for name in names:
+        if not isinstance(getattr(section, name), bool):
+            raise ValueError(f"{name} must be a bool, got {getattr(section, name)!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class PhaseConfig:
+    """What the TO phases, the targets and the iteration schedule read (``cacto_algo.phase``, ``training``).
 
     Attributes:
-      algo: the name of the configuration ("cacto", "cacto-sl" or "cacto-bic"), written next to every result.
-      network: critic and actor architectures.
-      critic_loss: "value" (mean (y - V)^2) or "sobolev" (adds the logsym value-gradient term).
-      gradient_weight: k_s, the ONE Sobolev weight; it scales the GRADIENT term:
-        loss = mean[(y - V)^2 + k_s |logsym(Vbar_x) - logsym(S_x dV/dx)|^2]. The papers' value is 1e3 (the
-        authors' code writes the same balance as 1 on the gradient term and 1e-3 on the value term; AdamW is
-        invariant to a global loss scale, so the two are the same optimization up to Adam's epsilon).
-      to_problems: N, the TO problems solved per iteration.
-      total_updates: the budget of gradient steps (each: critic step, actor step, target update).
-      updates_schedule: K per iteration, the "increasing number of updates" of CACTO-SL; the last entry
-        repeats; the last iteration is cut to the remaining budget.
-      to_budget: the iLQR iteration budget of the TO phase, from the calibrated table (``ILQRConfig.for_task``):
-        "calibrated" -- the naive budget (p99) in the first iteration, the actor budget (p50) after
-        (CACTO-BIC IV-A); "naive" -- the p99 budget throughout (fewer solves hit the cap and are dropped; the
-        dropped ones are the warm starts farthest from a minimum, often those of the hard starts).
-      to_compaction: let iLQR compact the batch as problems stop (``ILQRConfig.compact``) in the TO phase and the
-        evaluation. Same answers; compaction runs each solve ~2.5x faster but compiles one program per batch
-        size it visits: measured on the point mass (300 problems, this CPU under load), 59 s for the first solve
-        and 1.9 s after with it, 17 s and 4.9 s without. Off pays for runs of fewer than ~15 iterations.
-      to_warm_start_fallback: in the TO phases warm-started by the actor, let the naive warm start
-        (``task.naive_controls``) replace the actor's rollout of every problem where that rollout costs more or is
-        not finite (the metrics row logs the share of actor warm starts kept). Off by default (the papers' loop).
-        On for unstable systems, whose early actors' rollouts diverge: on the AlienGO planner's LIPM without it,
-        measured, 6% of the solves of the second TO phase and 0% of the next six succeeded, and one kept
-        solution of cost 1.6e10 wrecked the critic.
-      to_explore: exploratory warm starts per start state in the TO phases (``cacto_algo.multistart``): each
-        start state is also solved from ``to_explore`` random-prefix warm starts (a random control of the box held
-        for a random first 1..T/2 steps, then the phase's warm start), with the naive iLQR budget, and the
-        lowest-cost successful solution is kept. 0 (the papers' loop) solves the phase's warm start alone. The
-        metrics row logs the share of start states an exploration improved; the TO-problem counts include the
-        exploratory solves.
-        Measured on the point mass (5-minute CACTO-BIC runs, seeds 0 and 1, one core): exploration improved the
-        kept solution of 48-69% of the start states, yet the final best-basin rates were 0.82 / 0.85 (4
-        explorations, later phases only) and 0.81 / 0.82 (2, every phase), against the leaderboard's 0.80 [0.80,
-        0.83] without: the TO time it costs (+20 s a phase) is not won back within 5 minutes. Off by default.
-      to_explore_first: explore in the first (naive) TO phase too, not only in the actor-warm-started ones.
-      reduced_fraction: N' = max(1, round(reduced_fraction * N)), the TO problems of every iteration after the
-        first (CACTO-BIC: 0.25; 1.0 keeps N throughout).
-      start_sampling: how the start states of the iterations after the first are drawn: "uniform" (from
-        ``task.sample_initial_state``) or "biased" (the N' of ``oversampling * N'`` feasible uniform candidates
-        with the highest variance exp(s(x)) predicted by the std-critic; needs ``std_critic``).
-      oversampling: candidates per kept start state of the biased sampling (CACTO-BIC: 10).
-      start_source: where the candidate start states of the iterations after the first come from:
-        "distribution" (``task.sample_initial_state``, the papers' loop) or "actor" (the states the actor's
-        closed-loop rollouts from such start states visit, restarted at time 0 by ``task.restart_state``;
-        ``sampling.actor_visited_states``).
-        ``start_sampling`` then picks among them as it would among drawn ones. "actor" puts TO, and so the
-        critic's targets, where the actor goes: the critic learns the cost-to-go of the states its actor's
-        mistakes lead to, which TO from the start distribution never visits. Not in the papers; on for the
-        AlienGO planner, whose LIPM turns small mistakes into falls. Measured on its 100 evaluation rooms, 60-phase
-        walks of the policy alone (``benchmarks/results/aliengo_planner_cpu.json``): falls in 100% of them after
-        155k updates from "distribution", 2% after 392k from "actor" (reaching the target without a collision:
-        3% and 29%).
-      std_critic: train the std-critic s(x) (the critic's architecture; a log-variance of the critic's TD
-        error, Gaussian NLL mean[s + e^2 exp(-s)]) after the actor-critic updates of each iteration, as many
-        steps on fresh batches.
-      std_critic_lr, std_critic_weight_decay: its AdamW settings.
-      td_n: n of the TD(n) targets; n >= T (the horizon) gives Monte-Carlo targets, each state's whole cost-to-go
-        along its TO solution, with no bootstrap through the target critic (the point mass's default).
-      batch_size: samples per gradient step.
+      to_problems: N, the TO problems solved in the first iteration.
+      reduced_fraction: N' = max(1, round(reduced_fraction * N)), the TO problems of every later iteration.
+      updates_schedule: K per iteration (CACTO-SL's increasing number of updates); the last entry repeats.
+      to_budget: the iLQR budget of the TO phases (``ILQRConfig.for_task``): "calibrated" (the naive p99 in the
+        first iteration, the actor p50 after) or "naive" (the p99 throughout).
+      to_compaction: let iLQR compact the batch as problems stop, in the TO phases and the evaluation (speed only;
+        why this default: docs/algorithm.md).
+      to_warm_start_fallback: in the actor-warm-started phases, the naive warm start replaces the actor's
+        rollout wherever that rollout costs more or is not finite (why this default: docs/algorithm.md).
+      to_explore: random-prefix exploratory warm starts per start state (``cacto_algo.multistart``); 0 solves
+        the phase's warm start alone (why this default: docs/algorithm.md).
+      to_explore_first: explore in the first (naive) TO phase too.
+      start_sampling: the start states after the first iteration: "uniform" or "biased" (the N' highest-variance
+        of ``oversampling * N'`` feasible candidates by the std-critic; needs ``UpdateConfig.std_critic``).
+      oversampling: candidates per kept start state of the biased sampling.
+      start_source: where the candidates after the first iteration come from: "distribution"
+        (``task.sample_initial_state``) or "actor" (the states the actor's rollouts visit,
+        ``sampling.actor_visited_states``; why this default: docs/algorithm.md).
+      td_n: n of the TD(n) targets; n >= T (the horizon) gives Monte-Carlo targets.
       buffer_size: replay-buffer capacity in samples (a ring; each TO solution gives T + 1 samples).
-      actor_lr, critic_lr: AdamW learning rates.
-      actor_weight_decay, critic_weight_decay: AdamW (decoupled) weight decays.
-      actor_saturation_weight: w of the actor's saturation penalty, w mean sum_i max(|z_i| - 2, 0)^2 on the
-        pre-tanh outputs z (``losses.actor_loss``); 0 (the papers' loss) leaves it out. Without it, measured on the
-        point mass after 5 minutes, 87% of the action components of start-distribution states had |z| > 3 (|z|
-        up to 60, tanh' ~ 0): the actor was frozen at the bounds where the critic's gradient had changed sign.
-        With w = 1 that share fell to 2-6%, but the final best-basin rates of seeds 0 / 1 were 0.77 / 0.75 (0.79 /
-        0.70 with 2 explorations): the bang-bang warm starts of the saturated actor serve TO well there.
-        Logged as ``actor_saturated`` (the share with |z| > 2) either way.
-      actor_tanh_gradient: how the actor loss differentiates the actor's output tanh: "inward" (the default,
-        ``losses.tanh_inward``: where a descent step would move a pre-activation toward 0, the critic's gradient
-        passes undamped by tanh', so a saturated actor can leave a bound the critic no longer wants; elsewhere the
-        exact gradient) or "exact" (the papers' loss). The loss's value, and the actor itself, are the same either
-        way. Not in the papers. Measured on the point mass (the leaderboard's 5-minute CACTO-BIC cells, one core
-        each, seeds 0 / 1 / 2): final best-basin rates 0.94 / 0.95 / 0.89 with "inward" (R >= 0.9 after 243 and
-        205 s in seeds 0 and 1), against 0.80 [0.80, 0.83] (median [quartiles]) with "exact" in the previous
-        leaderboard, and 0.82 for seed 0 with "exact" rerun beside the new cells.
-      target_rate: tau of the soft target-critic update, target <- target + tau (critic - target).
-      chunk: gradient steps per compiled ``lax.scan`` call; the Python loop between two calls only updates
-        the progress bar and checks the time budget, so K need not be a multiple of it (speed-neutral).
-      eval_every: evaluate (policy-warm-started TO on the evaluation set) every this many iterations; the
-        last iteration is always evaluated.
-      max_minutes: optional wall-time budget; training stops after the first update chunk past it (then it
-        evaluates and checkpoints). None: the update budget alone.
-      keep_checkpoints: how many checkpoints the run directory keeps (the newest).
+      chunk: gradient steps per compiled ``lax.scan`` call (speed only: the loop checks the time between calls).
     """
 
-    algo: str = DEFAULT_ALGO
-    network: NetworkConfig = NetworkConfig()
-    critic_loss: str = "sobolev"
-    gradient_weight: float = 1e3
     to_problems: int = 300
-    total_updates: int = 30_000
+    reduced_fraction: float = 0.25
     updates_schedule: tuple[int, ...] = (1000, 4000, 7000, 10000, 13000, 15000)
     to_budget: str = "calibrated"
     to_compaction: bool = False
     to_warm_start_fallback: bool = False
     to_explore: int = 0
     to_explore_first: bool = True
-    reduced_fraction: float = 0.25
     start_sampling: str = "biased"
     oversampling: int = 10
     start_source: str = "distribution"
-    std_critic: bool = True
-    std_critic_lr: float = 1e-3
-    std_critic_weight_decay: float = 1e-1
     td_n: int = 50
-    batch_size: int = 2048
     buffer_size: int = 2**17
-    actor_lr: float = 1e-3
-    critic_lr: float = 5e-4
-    actor_weight_decay: float = 1e-3
-    actor_saturation_weight: float = 0.0
-    actor_tanh_gradient: str = "inward"
-    critic_weight_decay: float = 1e-1
-    target_rate: float = 1e-3
     chunk: int = 500
-    eval_every: int = 1
-    max_minutes: float | None = None
-    keep_checkpoints: int = 2
 
     def __post_init__(self):
-        if self.critic_loss not in CRITIC_LOSSES:
-            raise ValueError(f"critic_loss must be one of {CRITIC_LOSSES}, got {self.critic_loss!r}")
-        if self.to_budget not in TO_BUDGETS:
-            raise ValueError(f"to_budget must be one of {TO_BUDGETS}, got {self.to_budget!r}")
-        if self.start_sampling not in START_SAMPLINGS:
-            raise ValueError(f"start_sampling must be one of {START_SAMPLINGS}, got {self.start_sampling!r}")
-        if self.actor_tanh_gradient not in ACTOR_TANH_GRADIENTS:
-            raise ValueError(
-                f"actor_tanh_gradient must be one of {ACTOR_TANH_GRADIENTS}, got {self.actor_tanh_gradient!r}"
-            )
-        if self.start_source not in START_SOURCES:
-            raise ValueError(f"start_source must be one of {START_SOURCES}, got {self.start_source!r}")
-        if self.start_sampling == "biased" and not self.std_critic:
-            raise ValueError("start_sampling='biased' scores candidates with the std-critic: it needs std_critic=True")
+        _check_choice(self.to_budget, "to_budget", TO_BUDGETS)
+        _check_choice(self.start_sampling, "start_sampling", START_SAMPLINGS)
+        _check_choice(self.start_source, "start_source", START_SOURCES)
         if not (isinstance(self.reduced_fraction, (int, float)) and 0 < self.reduced_fraction <= 1):
             raise ValueError(f"reduced_fraction must be in (0, 1], got {self.reduced_fraction!r}")
-        positive = (
-            "to_problems",
-            "oversampling",
-            "total_updates",
-            "td_n",
-            "batch_size",
-            "buffer_size",
-            "chunk",
-            "eval_every",
-            "keep_checkpoints",
-        )
-        for name in positive:
-            value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
-                raise ValueError(f"{name} must be a positive int, got {value!r}")
+        _check_positive_ints(self, ("to_problems", "oversampling", "td_n", "buffer_size", "chunk"))
         if not isinstance(self.to_explore, int) or isinstance(self.to_explore, bool) or self.to_explore < 0:
             raise ValueError(f"to_explore must be a non-negative int, got {self.to_explore!r}")
         schedule = tuple(int(k) for k in self.updates_schedule)
         if not schedule or min(schedule) < 1:
             raise ValueError(f"updates_schedule must be a non-empty tuple of positive ints, got {schedule}")
         object.__setattr__(self, "updates_schedule", schedule)
+        _check_bools(self, ("to_compaction", "to_warm_start_fallback", "to_explore_first"))
+
+    def problems_at(self, iteration: int) -> int:
+        """The TO problems of iteration ``iteration`` (0-based): N, then N'."""
+        if iteration == 0:
+            return self.to_problems
+        return max(1, round(self.reduced_fraction * self.to_problems))
+
+    def updates_at(self, iteration: int) -> int:
+        """K of iteration ``iteration`` (0-based) before the cut to the remaining budget."""
+        return self.updates_schedule[min(iteration, len(self.updates_schedule) - 1)]
+
+
+@dataclasses.dataclass(frozen=True)
+class UpdateConfig:
+    """What the update step reads (``cacto_algo.update``): the only static argument of its compiled functions, so
+    a change anywhere else (a budget, the TO phase) reuses the compiled update.
+
+    Attributes:
+      network: critic and actor architectures.
+      critic_loss: "value" (mean (y - V)^2) or "sobolev" (adds the logsym value-gradient term).
+      gradient_weight: k_s, the one Sobolev weight, on the gradient term: mean[(y - V)^2 + k_s |logsym(Vbar_x) -
+        logsym(S_x dV/dx)|^2] (why this default: docs/algorithm.md).
+      batch_size: samples per gradient step.
+      actor_lr, critic_lr: AdamW learning rates.
+      actor_weight_decay, critic_weight_decay: AdamW (decoupled) weight decays.
+      actor_saturation_weight: w of the actor's saturation penalty w mean sum_i max(|z_i| - 2, 0)^2 on the pre-tanh
+        outputs z (``losses.actor_loss``); 0 leaves it out (why this default: docs/algorithm.md).
+      actor_tanh_gradient: how the actor loss differentiates the actor's tanh: "inward" (``losses.tanh_inward``)
+        or "exact" (why this default: docs/algorithm.md).
+      target_rate: tau of the soft target-critic update, target <- target + tau (critic - target).
+      std_critic: train the std-critic s(x) (a log-variance of the critic's TD error, Gaussian NLL) after each
+        update phase, as many steps on fresh batches.
+      std_critic_lr, std_critic_weight_decay: its AdamW settings.
+    """
+
+    network: NetworkConfig = NetworkConfig()
+    critic_loss: str = "sobolev"
+    gradient_weight: float = 1e3
+    batch_size: int = 2048
+    actor_lr: float = 1e-3
+    critic_lr: float = 5e-4
+    actor_weight_decay: float = 1e-3
+    critic_weight_decay: float = 1e-1
+    actor_saturation_weight: float = 0.0
+    actor_tanh_gradient: str = "inward"
+    target_rate: float = 1e-3
+    std_critic: bool = True
+    std_critic_lr: float = 1e-3
+    std_critic_weight_decay: float = 1e-1
+
+    def __post_init__(self):
+        if isinstance(self.network, dict):
+            object.__setattr__(self, "network", NetworkConfig(**self.network))
+        if not isinstance(self.network, NetworkConfig):
+            raise ValueError(f"network must be a NetworkConfig (or a dict of its fields), got {self.network!r}")
+        _check_choice(self.critic_loss, "critic_loss", CRITIC_LOSSES)
+        _check_choice(self.actor_tanh_gradient, "actor_tanh_gradient", ACTOR_TANH_GRADIENTS)
+        _check_positive_ints(self, ("batch_size",))
         for name in ("actor_lr", "critic_lr", "std_critic_lr"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"{name} must be > 0, got {getattr(self, name)}")
@@ -343,21 +306,125 @@ class CactoConfig:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
         if not 0 < self.target_rate <= 1:
             raise ValueError(f"target_rate must be in (0, 1], got {self.target_rate}")
-        for name in ("to_compaction", "to_warm_start_fallback", "to_explore_first", "std_critic"):
-            if not isinstance(getattr(self, name), bool):
-                raise ValueError(f"{name} must be a bool, got {getattr(self, name)!r}")
+        _check_bools(self, ("std_critic",))
+
+
+@dataclasses.dataclass(frozen=True)
+class RunConfig:
+    """A run's budgets and bookkeeping: nothing here changes what an iteration computes, so a resumed run may
+    change any of it (``cacto_algo.run.check_resume``).
+
+    Attributes:
+      total_updates: the budget of gradient steps (each: critic step, actor step, target update); the last
+        iteration is cut to it.
+      max_minutes: optional wall-time budget, earlier sessions included; training stops after the first update
+        chunk past it (then evaluates and checkpoints). None: the update budget alone.
+      eval_every: evaluate every this many iterations; the last iteration is always evaluated.
+      keep_checkpoints: how many checkpoints the run directory keeps (the newest).
+    """
+
+    total_updates: int = 30_000
+    max_minutes: float | None = None
+    eval_every: int = 1
+    keep_checkpoints: int = 2
+
+    def __post_init__(self):
+        _check_positive_ints(self, ("total_updates", "eval_every", "keep_checkpoints"))
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError(f"max_minutes must be > 0 (or None), got {self.max_minutes}")
 
+
+#: The sections of a CactoConfig, by attribute name.
+SECTIONS = {"phase": PhaseConfig, "update": UpdateConfig, "run": RunConfig}
+#: Every flat field name -> the section that holds it.
+FIELD_SECTIONS = {f.name: name for name, cls in SECTIONS.items() for f in dataclasses.fields(cls)}
+
+
+@dataclasses.dataclass(frozen=True)
+class CactoConfig:
+    """One CACTO-family training run (``cacto_algo.train``). Build it with :meth:`for_task`.
+
+    The configurations of the papers (``algo``) differ only in these fields:
+      * ``cacto``     (CACTO, RA-L 2023): ReLU critic, plain value loss, N uniform start states per iteration.
+      * ``cacto-sl``  (CACTO-SL, L4DC 2024): SIREN critic, Sobolev loss (value + value-gradient matching).
+      * ``cacto-bic`` (CACTO-BIC, the default): CACTO-SL plus a std-critic, and from the second iteration on
+        N' = 25% of N start states, the highest-variance of 10 N' feasible candidates (biased initial conditions).
+      The paper's ablation "reduced batches, uniform start states" is ``cacto-bic`` with
+      ``start_sampling="uniform", std_critic=False``.
+
+    The sections are the truth; the flat view is for reading and building: ``config.batch_size`` reads
+    ``config.update.batch_size`` (every field of every section by its own name, :data:`FIELD_SECTIONS`),
+    :meth:`for_task` and :meth:`replace` take flat field names and route each to its section.
+
+    Attributes:
+      algo: the name of the configuration ("cacto", "cacto-sl" or "cacto-bic"), written next to every result.
+      phase: what the TO phases, the targets and the iteration schedule read.
+      update: what the update step reads (the compiled update's static argument).
+      run: the budgets and bookkeeping (what a resume may change).
+
+    Raises:
+      ValueError: a section of the wrong type, or sections that do not fit together (biased sampling needs the
+        std-critic).
+    """
+
+    algo: str = DEFAULT_ALGO
+    phase: PhaseConfig = PhaseConfig()
+    update: UpdateConfig = UpdateConfig()
+    run: RunConfig = RunConfig()
+
+    def __post_init__(self):
+        for name, cls in SECTIONS.items():
+            if not isinstance(getattr(self, name), cls):
+                raise ValueError(f"{name} must be a {cls.__name__}, got {getattr(self, name)!r}")
+        if self.phase.start_sampling == "biased" and not self.update.std_critic:
+            raise ValueError("start_sampling='biased' scores candidates with the std-critic: it needs std_critic=True")
+
+    def __getattr__(self, name: str):
+        """The flat view: a field of a section by its own name (called only for names that are not attributes)."""
+        section = FIELD_SECTIONS.get(name)
+        if section is None:
+            raise AttributeError(f"{type(self).__name__!r} object has no attribute {name!r}")
+        return getattr(object.__getattribute__(self, section), name)
+
     def problems_at(self, iteration: int) -> int:
-        """The TO problems of iteration ``iteration`` (0-based): N, then N'."""
-        if iteration == 0:
-            return self.to_problems
-        return max(1, round(self.reduced_fraction * self.to_problems))
+        """``phase.problems_at``: the TO problems of iteration ``iteration``."""
+        return self.phase.problems_at(iteration)
 
     def updates_at(self, iteration: int) -> int:
-        """K of iteration ``iteration`` (0-based) before the cut to the remaining budget."""
-        return self.updates_schedule[min(iteration, len(self.updates_schedule) - 1)]
+        """``phase.updates_at``: K of iteration ``iteration`` before the cut to the remaining budget."""
+        return self.phase.updates_at(iteration)
+
+    def replace(self, **fields) -> CactoConfig:
+        """A copy with ``fields`` changed, by flat field name (or ``algo``, or a whole section by its name).
+
+        ``network`` may be a NetworkConfig or a dict of NetworkConfig fields merged into the current one.
+
+        Raises:
+          ValueError: an unknown name (the message lists the valid ones), or an invalid value.
+        """
+        top = {k: fields.pop(k) for k in ("algo", *SECTIONS) if k in fields}
+        unknown = sorted(set(fields) - set(FIELD_SECTIONS))
+        if unknown:
+            valid = ", ".join(["algo", *SECTIONS, *FIELD_SECTIONS])
+            raise ValueError(f"unknown CactoConfig field(s) {', '.join(unknown)}; valid names: {valid}")
+        if isinstance(fields.get("network"), dict):
+            base = top.get("update", self.update).network
+            fields["network"] = dataclasses.replace(base, **fields["network"])
+        sections = {name: top.get(name, getattr(self, name)) for name in SECTIONS}
+        for name in SECTIONS:
+            changes = {k: v for k, v in fields.items() if FIELD_SECTIONS[k] == name}
+            if changes:
+                sections[name] = dataclasses.replace(sections[name], **changes)
+        return CactoConfig(algo=top.get("algo", self.algo), **sections)
+
+    def flat_dict(self) -> dict:
+        """The flat view as one dict: ``algo`` and every section field by its own name (``network`` a
+        NetworkConfig)."""
+        out = {"algo": self.algo}
+        for name in SECTIONS:
+            section = getattr(self, name)
+            out.update({f.name: getattr(section, f.name) for f in dataclasses.fields(section)})
+        return out
 
     @classmethod
     def for_task(cls, task_id: str, algo: str = DEFAULT_ALGO, **overrides) -> CactoConfig:
@@ -366,7 +433,11 @@ class CactoConfig:
         Args:
           task_id: a task id; one missing from the table gets ``algo_defaults.GENERIC``.
           algo: "cacto", "cacto-sl" or "cacto-bic" (the default).
-          **overrides: any field; ``network`` may also be given as a dict of NetworkConfig fields.
+          **overrides: any flat field (:meth:`replace`); ``network`` may also be a dict of NetworkConfig fields,
+            merged with the preset's.
+
+        Raises:
+          ValueError: an unknown algo or field name, or an invalid value.
         """
         from cacto_algo import algo_defaults
 
@@ -380,17 +451,36 @@ class CactoConfig:
         fields.update(overrides)
         if not isinstance(fields.get("network"), NetworkConfig):
             fields["network"] = NetworkConfig(**network)
-        return cls(algo=algo, **fields)
+        return cls(algo=algo).replace(**fields)
 
     def to_dict(self) -> dict:
-        """JSON-ready (tuples become lists)."""
-        return dataclasses.asdict(self)
+        """The nested form, JSON-ready: {"algo", "phase": {...}, "update": {..., "network": {...}}, "run": {...}}."""
+        return {"algo": self.algo, **{name: dataclasses.asdict(getattr(self, name)) for name in SECTIONS}}
 
     @classmethod
     def from_dict(cls, d: dict) -> CactoConfig:
-        """The inverse of :meth:`to_dict`."""
+        """The inverse of :meth:`to_dict`; also reads the flat form written before the sections (one level, every
+        field by its own name). Fields missing from ``d`` take their defaults.
+
+        Raises:
+          ValueError: an unknown field, or a field under another section than its own.
+        """
         d = dict(d)
-        net = dict(d.pop("network"))
-        net = {k: tuple(v) if isinstance(v, list) else v for k, v in net.items()}
-        d = {k: tuple(v) if isinstance(v, list) else v for k, v in d.items()}
-        return cls(network=NetworkConfig(**net), **d)
+        algo = d.pop("algo", DEFAULT_ALGO)
+        if any(name in d for name in SECTIONS):
+            flat = {}
+            for name in SECTIONS:
+                part = dict(d.pop(name, {}))
+                misplaced = sorted(k for k in part if FIELD_SECTIONS.get(k, name) != name)
+                if misplaced:
+                    raise ValueError(f"config section {name!r} does not hold {', '.join(misplaced)}")
+                flat.update(part)
+            if d:
+                raise ValueError(f"unknown config keys {', '.join(sorted(d))}")
+        else:
+            flat = d
+        flat = {k: tuple(v) if isinstance(v, list) else v for k, v in flat.items()}
+        if isinstance(flat.get("network"), dict):
+            net = {k: tuple(v) if isinstance(v, list) else v for k, v in flat["network"].items()}
+            flat["network"] = NetworkConfig(**net)
+        return cls(algo=algo).replace(**flat)

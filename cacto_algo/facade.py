@@ -16,7 +16,6 @@ several calls is the run learned in one (the training loop's resume is bit-for-b
 
 from __future__ import annotations
 
-import dataclasses
 import functools
 import os
 import shutil
@@ -28,7 +27,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from cacto_algo import checkpoint, networks, training
+from cacto_algo import checkpoint, networks, run, training
 from cacto_algo.config import DEFAULT_ALGO, CactoConfig
 
 #: The files of a run directory that ``save`` copies (when present), besides the newest checkpoint.
@@ -74,11 +73,9 @@ class Cacto:
         if config is None:
             config = CactoConfig.for_task(self.task_id, algo, **config_overrides)
         elif config_overrides:
-            config = dataclasses.replace(config, **config_overrides)
+            config = config.replace(**config_overrides)
         self.config = config
-        if not isinstance(seed, int) or isinstance(seed, bool) or seed < 0:
-            raise ValueError(f"seed must be a non-negative int, got {seed!r}")
-        self.seed = seed
+        self.seed = run.check_seed(seed)
         if run_dir is None:
             run_dir = tempfile.mkdtemp(prefix="cacto-run-")
             self._cleanup = weakref.finalize(self, shutil.rmtree, run_dir, True)
@@ -120,7 +117,7 @@ class Cacto:
             "total_updates": done_updates + more,
             "max_minutes": None if minutes is None else done_minutes + minutes,
         }
-        config = dataclasses.replace(self.config, **budget)
+        config = self.config.replace(**budget)
         self.result = training.train(
             self.task,
             config,

@@ -10,7 +10,7 @@ phases and the updates; this module holds the rest, the same for every backend:
       checkpoints/     ``cacto_algo.checkpoint``'s atomic checkpoints;
     a directory "holds a run" once it has a checkpoint; training into it needs ``resume``;
   * the resume rule (:func:`check_resume`): the task, the seed and every config section but the run's budgets
-    (``CactoConfig.run``) must be those of the run being resumed;
+    and bookkeeping (``CactoConfig.run``) must be those of the run being resumed;
   * the seed rule (:func:`check_seed`), the wall-time budget (:class:`Clock`), the updates of an iteration
     (:func:`iteration_updates`), the evaluation schedule (:func:`evaluates`), the progress bar;
   * plain JSON (:func:`json_safe`) written atomically (:func:`write_json`).
@@ -28,6 +28,8 @@ import time
 from pathlib import Path
 
 import numpy as np
+
+from cacto_algo.config import CactoConfig, RunConfig
 
 #: Seeds are drawn from [0, SEED_LIMIT): ``jax.random.PRNGKey`` keeps the low 32 bits of a larger seed (so
 #: 2**32 would silently be the run of seed 0) and torch's generators take at most 64 bits.
@@ -160,7 +162,9 @@ class RunDir:
             f.write(json.dumps(json_safe(row)) + "\n")
 
 
-def open_run(run_dir: str | os.PathLike | None, task_id: str, seed: int, config, resume: bool) -> RunDir | None:
+def open_run(
+    run_dir: str | os.PathLike | None, task_id: str, seed: int, config: CactoConfig, resume: bool
+) -> RunDir | None:
     """Check that a training call may use ``run_dir``; nothing is written.
 
     Args:
@@ -187,30 +191,29 @@ def open_run(run_dir: str | os.PathLike | None, task_id: str, seed: int, config,
     return rd
 
 
-#: The CactoConfig fields a resumed run may change: its budgets.
-RESUMABLE_FIELDS = ("total_updates", "max_minutes")
+#: The CactoConfig fields a resumed run may change: the run section's (``config.RunConfig``). The budgets
+#: (total_updates, max_minutes) say how long the run goes on; eval_every and keep_checkpoints say what is recorded
+#: along the way; none of them changes what an iteration computes.
+RESUMABLE_FIELDS = tuple(f.name for f in dataclasses.fields(RunConfig))
 
 
-def check_resume(saved: dict, task_id: str, seed: int, config) -> None:
-    """The resume rule: a run resumes with its own task, seed and configuration; only the budgets may change.
+def check_resume(saved: dict, task_id: str, seed: int, config: CactoConfig) -> None:
+    """The resume rule: a run resumes with its own task, seed and configuration, except the run section
+    (:data:`RESUMABLE_FIELDS`), which may change.
 
     Args:
-      saved: the run's config.json (:meth:`RunDir.read_header`).
+      saved: the run's config.json (:meth:`RunDir.read_header`); its config in the nested form or the flat form
+        of earlier versions, fields added since taking their defaults.
       task_id, seed, config: those of the call that resumes it.
 
     Raises:
       ValueError: another task or seed, or a config that differs elsewhere (the message names the fields).
     """
-    from cacto_algo.config import CactoConfig
-
     if saved["task"] != task_id or saved["seed"] != seed:
         raise ValueError(f"the run was {saved['task']} seed {saved['seed']}, not {task_id} seed {seed}")
-    old = json_safe(CactoConfig.from_dict(saved["config"]).to_dict())  # fields added since: their defaults
-    new = json_safe(config.to_dict())
-    old = {k: v for k, v in old.items() if k not in RESUMABLE_FIELDS}
-    new = {k: v for k, v in new.items() if k not in RESUMABLE_FIELDS}
-    if old != new:
-        diff = sorted(k for k in set(old) | set(new) if old.get(k) != new.get(k))
+    old, new = CactoConfig.from_dict(saved["config"]).flat_dict(), config.flat_dict()
+    diff = [k for k in new if k not in RESUMABLE_FIELDS and old[k] != new[k]]
+    if diff:
         raise ValueError(f"cannot resume with another configuration (differs in {', '.join(diff)})")
 
 
@@ -236,7 +239,7 @@ class Clock:
         return max_minutes is not None and self.seconds() / 60.0 >= max_minutes
 
 
-def iteration_updates(config, iteration: int, updates_done: int) -> int:
+def iteration_updates(config: CactoConfig, iteration: int, updates_done: int) -> int:
     """K of iteration ``iteration``: the schedule's (``config.updates_at``), cut to the budget that is left."""
     return min(config.updates_at(iteration), config.total_updates - updates_done)
 

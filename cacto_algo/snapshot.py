@@ -15,8 +15,8 @@ came from and what was dropped.
 Continuing (:func:`restore`, ``cacto train --init-from``) copies the snapshot into a new run directory and
 resumes it there (``training.train(resume=True)``): the update schedule goes on from the snapshot's iteration,
 the next TO phase refills the buffer (so the continuation is the run's own algorithm, not a bit-for-bit replay
-of the run that kept its buffer), and the committed snapshot itself is never written to. Only the budget may
-change, as for any resume.
+of the run that kept its buffer), and the committed snapshot itself is never written to. Only the run
+section (budgets, evaluation period, checkpoints kept) may change, as for any resume.
 """
 
 from __future__ import annotations

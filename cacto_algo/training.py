@@ -106,7 +106,7 @@ def init_state(task: Task, params: Params, config: CactoConfig, seed: int) -> Tr
     """The state before the first iteration: fresh networks, an empty buffer, the run's key."""
     key = jax.random.PRNGKey(seed)
     key, k_nets = jax.random.split(key)
-    nets = update.init_networks(k_nets, config, task, params)
+    nets = update.init_networks(k_nets, config.update, task, params)
     return TrainState(nets=nets, buffer=replay.empty_buffer(config.buffer_size, task.state_dim), key=key)
 
 
@@ -156,12 +156,13 @@ def jax_phase(task: Task, params: Params, config: CactoConfig, state: TrainState
 
 def _chunked(scan, nets, buffer, key, params, config, task, total, on_chunk):
     """``total`` steps of ``scan`` (run_updates / run_std_updates) in chunks of ``config.chunk``; ``on_chunk(steps,
-    metrics)`` after each, returning True stops early. Returns (nets, steps done, step-weighted metric sums)."""
+    metrics)`` after each, returning True stops early. ``scan`` gets the update section alone (its compile key).
+    Returns (nets, steps done, step-weighted metric sums)."""
     done, sums = 0, {}
     while done < total:
         steps = min(config.chunk, total - done)
         key, k_chunk = jax.random.split(key)
-        nets, m = scan(nets, buffer, k_chunk, params, config=config, task=task, steps=steps)
+        nets, m = scan(nets, buffer, k_chunk, params, config=config.update, task=task, steps=steps)
         m = {k: float(v) for k, v in m.items()}
         for k, v in m.items():
             sums[k] = sums.get(k, 0.0) + v * steps
@@ -200,8 +201,8 @@ def train(
       seed: the run's seed (networks, start states, batches: nothing else is random).
       run_dir: where config.json, provenance.json, metrics.jsonl, checkpoints/ and plots/ go (None: nothing is
         written, no checkpoints).
-      resume: continue from the newest good checkpoint in ``run_dir`` (its config and seed must match, except the
-        budget fields ``total_updates`` and ``max_minutes``).
+      resume: continue from the newest good checkpoint in ``run_dir`` (its task, seed and config must match,
+        except the run section: ``cacto_algo.run.check_resume``).
       progress: show a progress bar (stderr).
       params: task params (default ``task.default_params()``).
       callback: called as ``callback(metrics_row, state)`` after each iteration; returning True stops training.

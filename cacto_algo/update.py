@@ -8,6 +8,11 @@ One gradient step (reference/algorithm.md, step 3), on one uniformly sampled bat
 change during the phase), so it is never copied. ``run_std_updates`` is the std-critic phase of CACTO-BIC
 (after the actor-critic phase, as many steps on fresh batches): AdamW steps of ``losses.std_critic_loss`` with
 the critic and the target critic held fixed.
+
+Every function here reads its settings from an ``UpdateConfig`` (``CactoConfig.update``), the only static
+argument of the compiled ``run_updates`` / ``run_std_updates``: configs that differ elsewhere (a budget, the TO
+phase) share one compiled update. (A whole CactoConfig also works, through its flat view, but then every field of
+it is part of the compile key.)
 """
 
 from __future__ import annotations
@@ -21,7 +26,7 @@ import optax
 
 from cacto_algo import buffer as replay
 from cacto_algo import losses, networks
-from cacto_algo.config import CactoConfig
+from cacto_algo.config import UpdateConfig
 from cacto_envs.task import Params, Task
 
 
@@ -29,7 +34,7 @@ from cacto_envs.task import Params, Task
 @dataclasses.dataclass(frozen=True)
 class Networks:
     """The trained weights: critic V, target critic V', actor mu, their optimizer states, the input scale, and
-    (``config.std_critic`` only; else None) the std-critic s and its optimizer state."""
+    (``UpdateConfig.std_critic`` only; else None) the std-critic s and its optimizer state."""
 
     critic: list
     target_critic: list
@@ -41,19 +46,19 @@ class Networks:
     std_opt: optax.OptState | None = None
 
 
-def optimizers(config: CactoConfig) -> tuple[optax.GradientTransformation, optax.GradientTransformation]:
+def optimizers(config: UpdateConfig) -> tuple[optax.GradientTransformation, optax.GradientTransformation]:
     """(critic, actor) AdamW optimizers with the config's learning rates and decoupled weight decays."""
     critic = optax.adamw(config.critic_lr, weight_decay=config.critic_weight_decay)
     actor = optax.adamw(config.actor_lr, weight_decay=config.actor_weight_decay)
     return critic, actor
 
 
-def std_optimizer(config: CactoConfig) -> optax.GradientTransformation:
+def std_optimizer(config: UpdateConfig) -> optax.GradientTransformation:
     """The std-critic's AdamW."""
     return optax.adamw(config.std_critic_lr, weight_decay=config.std_critic_weight_decay)
 
 
-def init_networks(key: jax.Array, config: CactoConfig, task: Task, params: Params) -> Networks:
+def init_networks(key: jax.Array, config: UpdateConfig, task: Task, params: Params) -> Networks:
     """Fresh weights (the target critic starts equal to the critic) and optimizer states."""
     k_critic, k_actor = jax.random.split(key)
     obs_dim = task.observation_dim
@@ -77,7 +82,7 @@ def init_networks(key: jax.Array, config: CactoConfig, task: Task, params: Param
 
 
 def gradient_step(
-    nets: Networks, batch: replay.Batch, *, config: CactoConfig, task: Task, params: Params
+    nets: Networks, batch: replay.Batch, *, config: UpdateConfig, task: Task, params: Params
 ) -> tuple[Networks, dict]:
     """One critic step, one actor step, one target update (see the module docstring)."""
     tx_critic, tx_actor = optimizers(config)
@@ -116,7 +121,7 @@ def gradient_step(
     return new, {**c_metrics, **a_metrics}
 
 
-def std_step(nets: Networks, batch: replay.Batch, *, config: CactoConfig, task: Task, params: Params):
+def std_step(nets: Networks, batch: replay.Batch, *, config: UpdateConfig, task: Task, params: Params):
     """One AdamW step of the std-critic (critic and target critic fixed)."""
     loss_fn = functools.partial(losses.std_critic_loss, net=config.network, task=task, params=params)
     (_, metrics), grads = jax.value_and_grad(loss_fn, has_aux=True)(
@@ -133,11 +138,14 @@ def run_updates(
     key: jax.Array,
     params: Params,
     *,
-    config: CactoConfig,
+    config: UpdateConfig,
     task: Task,
     steps: int,
 ) -> tuple[Networks, dict]:
-    """``steps`` gradient steps as one ``lax.scan``; returns the new networks and the metrics' means."""
+    """``steps`` gradient steps as one ``lax.scan``; returns the new networks and the metrics' means.
+
+    Compiled once per (``config``, ``task``, ``steps``, the shapes of the arrays): ``config`` is the update section.
+    """
 
     def body(carry, step_key):
         batch = replay.sample(buffer, step_key, config.batch_size)
@@ -155,7 +163,7 @@ def run_std_updates(
     key: jax.Array,
     params: Params,
     *,
-    config: CactoConfig,
+    config: UpdateConfig,
     task: Task,
     steps: int,
 ) -> tuple[Networks, dict]:

@@ -166,7 +166,7 @@ def test_std_critic_phase_trains_the_std_critic_only():
         jax.tree_util.tree_leaves(frozen), jax.tree_util.tree_leaves((nets.critic, nets.target_critic, nets.actor))
     ):
         np.testing.assert_array_equal(a, np.asarray(b))
-    no_std = dataclasses.replace(config, std_critic=False, start_sampling="uniform")
+    no_std = config.replace(std_critic=False, start_sampling="uniform")
     plain = update.init_networks(jax.random.PRNGKey(0), no_std, task, params)
     assert plain.std_critic is None and plain.std_opt is None
     with pytest.raises(ValueError, match="no std-critic"):
@@ -219,15 +219,13 @@ def test_actor_candidates_are_the_visited_states_restarted_at_time_zero():
 
 def test_phase_start_states_from_the_actor():
     task, params = RightHalfPendulum(), RightHalfPendulum().default_params()
-    config = CactoConfig(start_source="actor", start_sampling="uniform", std_critic=False, to_problems=40)
+    config = CactoConfig().replace(start_source="actor", start_sampling="uniform", std_critic=False, to_problems=40)
     controls = _constant_controls(task, 0.5)
     x0s, pick = phase.start_states(task, params, config, 1, jax.random.PRNGKey(0), None, controls)
     assert x0s.shape == (10, 3) and pick is None
     assert np.all(np.asarray(x0s)[:, 0] > 0) and np.all(np.asarray(x0s)[:, -1] == 0)  # feasible, restarted
-    biased = dataclasses.replace(config, start_sampling="biased", std_critic=True, oversampling=2)
-    x0s, pick = phase.start_states(
-        task, params, biased, 1, jax.random.PRNGKey(0), _scores_by_theta(1.0), controls
-    )
+    biased = config.replace(start_sampling="biased", std_critic=True, oversampling=2)
+    x0s, pick = phase.start_states(task, params, biased, 1, jax.random.PRNGKey(0), _scores_by_theta(1.0), controls)
     assert np.all(np.asarray(x0s)[:, 0] > 0) and pick.candidates.shape[0] >= 20
     # the highest theta among the admissible visited states
     np.testing.assert_allclose(np.sort(pick.selected[:, 0]), np.sort(pick.candidates[pick.feasible, 0])[-10:])
@@ -237,4 +235,4 @@ def test_phase_start_states_from_the_actor():
     with pytest.raises(ValueError, match="actor_controls"):
         phase.start_states(task, params, config, 1, jax.random.PRNGKey(0), None, None)
     with pytest.raises(ValueError, match="start_source"):
-        CactoConfig(start_source="replay")
+        CactoConfig().replace(start_source="replay")

@@ -191,3 +191,65 @@ def test_list_checkpoints_sorts_numerically(tmp_path, template):
         checkpoint.save(tmp_path, template, Progress(iteration=it), keep=10)
     assert [p.name for p in checkpoint.list_checkpoints(tmp_path)] == ["ckpt_000009", "ckpt_000010", "ckpt_000100"]
     assert checkpoint.list_checkpoints(tmp_path / "missing") == []
+
+
+# ---- host states (the TorchRL loop's state_dicts) ---------------------------------------------------------------
+
+
+def _host_tree(seed):
+    rng = np.random.default_rng(seed)
+    return {
+        "weights": {"layers.0.weight": rng.normal(size=(3, 2)).astype(np.float32), "flag": rng.random(4) < 0.5},
+        "optimizer": {
+            "state": {0: {"step": np.asarray(7.0, np.float32), "exp_avg": rng.normal(size=3)}},
+            "param_groups": [{"lr": 1e-3, "betas": (0.9, 0.999), "foreach": None, "fused": True, "params": [0]}],
+        },
+        "rng": (rng.integers(0, 255, 16, dtype=np.uint8), "cpu"),
+        "counts": [np.arange(3, dtype=np.int64), 2, "name", -0.5],
+    }
+
+
+def _assert_same_host(a, b):
+    assert type(a) is type(b)
+    if isinstance(a, dict):
+        assert list(a) == list(b)
+        for k in a:
+            _assert_same_host(a[k], b[k])
+    elif isinstance(a, (list, tuple)):
+        assert len(a) == len(b)
+        for x, y in zip(a, b):
+            _assert_same_host(x, y)
+    elif isinstance(a, np.ndarray):
+        assert a.dtype == b.dtype and a.shape == b.shape
+        np.testing.assert_array_equal(a, b)
+    else:
+        assert a == b
+
+
+def test_host_state_round_trip_is_exact(tmp_path):
+    tree = _host_tree(0)
+    prog = Progress(iteration=2, updates=40)
+    path = checkpoint.save(tmp_path, checkpoint.HostState(tree), prog, extra={"task": TASK_ID})
+    loaded, prog2, extra = checkpoint.load(path)
+    assert isinstance(loaded, checkpoint.HostState) and prog2 == prog and extra == {"task": TASK_ID}
+    _assert_same_host(loaded.tree, tree)  # int keys, tuples, lists, scalars and every dtype come back as they were
+    # the same keep-N rule and fall-back as pytree checkpoints
+    for it in (3, 4):
+        checkpoint.save(tmp_path, checkpoint.HostState(_host_tree(it)), Progress(iteration=it), keep=2)
+    assert [p.name for p in checkpoint.list_checkpoints(tmp_path)] == ["ckpt_000003", "ckpt_000004"]
+    _flip_byte(tmp_path / "ckpt_000004" / "state.npz")
+    with pytest.warns(RuntimeWarning, match="ckpt_000004"):
+        latest, prog3, _, _ = checkpoint.load_latest(tmp_path)
+    assert prog3.iteration == 3
+    _assert_same_host(latest.tree, _host_tree(3))
+
+
+def test_host_and_pytree_checkpoints_are_not_mixed_up(tmp_path, template):
+    host = checkpoint.save(tmp_path / "host", checkpoint.HostState(_host_tree(0)), Progress(iteration=1))
+    tree = checkpoint.save(tmp_path / "tree", template, Progress(iteration=1))
+    with pytest.raises(CheckpointError, match="host state"):
+        checkpoint.load(host, template)
+    with pytest.raises(CheckpointError, match="needs a template"):
+        checkpoint.load(tree)
+    with pytest.raises(TypeError, match="HostState"):
+        checkpoint.save(tmp_path / "bad", checkpoint.HostState({"x": object()}), Progress(iteration=1))

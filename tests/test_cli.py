@@ -107,7 +107,8 @@ def test_train_writes_the_run_and_prints_the_table(tiny_run):
     assert doc["task"] == FAST_TASK and doc["progress"]["updates"] == 20
     assert set(doc["rows"]) == {"policy", "naive"} and doc["rows"]["policy"]["n"] == training.GENERIC_EVAL_STATES
     saved = json.loads((out / "config.json").read_text())["config"]
-    assert saved["to_problems"] == 16 and saved["updates_schedule"] == [10] and saved["total_updates"] == 20
+    phase, budgets = saved["phase"], saved["run"]
+    assert phase["to_problems"] == 16 and phase["updates_schedule"] == [10] and budgets["total_updates"] == 20
 
 
 def test_train_into_an_existing_run_needs_resume(tiny_run, capsys):

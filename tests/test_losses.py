@@ -283,7 +283,7 @@ def test_the_inward_tanh_gradient_moves_a_saturated_actor_by_dq_da():
     assert np.all(np.asarray(dq_da)[keep] > 0), "the case: Q wants the action down from +1 at every sample"
     np.testing.assert_allclose(np.asarray(g_inward[-1]["b"]), np.asarray(dq_da)[keep].mean(0), rtol=1e-5)
     with pytest.raises(ValueError, match="actor_tanh_gradient"):
-        CactoConfig(actor_tanh_gradient="linear")
+        CactoConfig().replace(actor_tanh_gradient="linear")
     assert tuple(losses._TANHS) == ACTOR_TANH_GRADIENTS, "one tanh per config value"
 
 
@@ -389,7 +389,7 @@ def test_critic_input_gradient_matches_finite_differences(x64):
 def test_gradient_step_order():
     net = _net()
     critic, target, actor = _layers(net)
-    config = CactoConfig(network=net, gradient_weight=K_S, target_rate=0.25, batch_size=3)
+    config = CactoConfig().replace(network=net, gradient_weight=K_S, target_rate=0.25, batch_size=3)
     tx_c = optax.adamw(config.critic_lr, weight_decay=config.critic_weight_decay)
     tx_a = optax.adamw(config.actor_lr, weight_decay=config.actor_weight_decay)
     nets = update.Networks(critic, target, actor, tx_c.init(critic), tx_a.init(actor), NORMALIZER)

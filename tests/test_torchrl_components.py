@@ -319,7 +319,7 @@ def test_a_tiny_torchrl_run_trains_resumes_and_acts_in_the_env(tmp_path):
     from torchrl.envs.utils import check_env_specs
 
     run_dir = tmp_path / "run"
-    first = trainer.train(TASK_ID, dataclasses.replace(TINY, total_updates=20), seed=0, run_dir=run_dir, progress=False)
+    first = trainer.train(TASK_ID, TINY.replace(total_updates=20), seed=0, run_dir=run_dir, progress=False)
     assert [m["iteration"] for m in first.metrics] == [0]
     resumed = trainer.train(TASK_ID, TINY, seed=0, run_dir=run_dir, resume=True, progress=False)
     rows = resumed.metrics

@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 
 import cacto_envs
-from cacto_algo import checkpoint, evaluate, training
+from cacto_algo import checkpoint, evaluate, training, update
 from cacto_algo.config import CactoConfig, ILQRConfig, NetworkConfig
 from tests.conftest import THIRD_PARTY_ID
 
@@ -35,7 +35,7 @@ CONFIG = CactoConfig.for_task(
     eval_every=1,
 )
 #: the same run with its budget cut after the first iteration
-CONFIG_FIRST = dataclasses.replace(CONFIG, total_updates=20)
+CONFIG_FIRST = CONFIG.replace(total_updates=20)
 
 WALL_CLOCK = {"to_seconds", "update_seconds", "std_seconds", "wall_seconds", "seconds"}
 
@@ -166,6 +166,15 @@ def test_tiny_run_end_to_end(run_a):
     assert actions.shape == (3, task.control_dim) and np.all(np.abs(actions) <= 1)
 
 
+def test_a_budget_change_reuses_the_compiled_update_step(run_a, request):
+    """Configs that differ only in their run section share the compiled update: the interrupted run's two sessions
+    (CONFIG_FIRST, another total_updates, then CONFIG) compile no update step after the straight run's."""
+    assert CONFIG_FIRST != CONFIG and CONFIG_FIRST.update == CONFIG.update
+    compiled = (update.run_updates._cache_size(), update.run_std_updates._cache_size())
+    request.getfixturevalue("run_b")
+    assert (update.run_updates._cache_size(), update.run_std_updates._cache_size()) == compiled
+
+
 def test_resume_is_the_uninterrupted_run(run_a, run_b):
     first, resumed = run_b
     assert first.progress.iteration == 1 and first.progress.updates == 20 and len(first.metrics) == 1
@@ -186,9 +195,7 @@ def test_resume_with_another_config_or_seed_is_refused(run_a, tmp_path):
     shutil.copytree(run_a.run_dir, run_dir)
     before = {p.name: p.read_bytes() for p in run_dir.iterdir() if p.is_file()}
     with pytest.raises(ValueError, match="another configuration.*batch_size"):
-        training.train(
-            TASK_ID, dataclasses.replace(CONFIG, batch_size=32), run_dir=run_dir, resume=True, progress=False
-        )
+        training.train(TASK_ID, CONFIG.replace(batch_size=32), run_dir=run_dir, resume=True, progress=False)
     with pytest.raises(ValueError, match="seed"):
         training.train(TASK_ID, CONFIG, seed=1, run_dir=run_dir, resume=True, progress=False)
     with pytest.raises(FileExistsError, match="resume"):
@@ -208,29 +215,29 @@ def test_invalid_arguments_raise_value_error():
     with pytest.raises(ValueError, match="unknown algo"):
         CactoConfig.for_task(TASK_ID, "ddpg")
     with pytest.raises(ValueError, match="critic_loss"):
-        CactoConfig(critic_loss="huber")
+        CactoConfig().replace(critic_loss="huber")
     with pytest.raises(ValueError, match="target_rate"):
-        CactoConfig(target_rate=0.0)
+        CactoConfig().replace(target_rate=0.0)
     with pytest.raises(ValueError, match="updates_schedule"):
-        CactoConfig(updates_schedule=())
+        CactoConfig().replace(updates_schedule=())
     with pytest.raises(ValueError, match="td_n"):
-        CactoConfig(td_n=0)
+        CactoConfig().replace(td_n=0)
     with pytest.raises(ValueError, match="critic_widths"):
         NetworkConfig(critic_widths=(16, 0))
     with pytest.raises(ValueError, match="max_minutes"):
-        CactoConfig(max_minutes=-1.0)
+        CactoConfig().replace(max_minutes=-1.0)
     with pytest.raises(ValueError, match="reduced_fraction"):
-        CactoConfig(reduced_fraction=0.0)
+        CactoConfig().replace(reduced_fraction=0.0)
     with pytest.raises(ValueError, match="reduced_fraction"):
-        CactoConfig(reduced_fraction=1.5)
+        CactoConfig().replace(reduced_fraction=1.5)
     with pytest.raises(ValueError, match="start_sampling"):
-        CactoConfig(start_sampling="stratified")
+        CactoConfig().replace(start_sampling="stratified")
     with pytest.raises(ValueError, match="std_critic"):
-        CactoConfig(start_sampling="biased", std_critic=False)
+        CactoConfig().replace(start_sampling="biased", std_critic=False)
     with pytest.raises(ValueError, match="oversampling"):
-        CactoConfig(oversampling=0)
+        CactoConfig().replace(oversampling=0)
     with pytest.raises(ValueError, match="std_critic_lr"):
-        CactoConfig(std_critic_lr=0.0)
+        CactoConfig().replace(std_critic_lr=0.0)
     with pytest.raises(ValueError, match="seed"):
         training.train(TASK_ID, CONFIG, seed=-1, progress=False)
     with pytest.raises(ValueError, match="run_dir"):

@@ -145,7 +145,7 @@ class TrajOptCollector:
     # ---- one TO phase -----------------------------------------------------------------------------------------
     def policy_actions(self, obs: np.ndarray) -> np.ndarray:
         """The policy on a batch of observations [B, obs_dim] (numpy float32): its actions [B, m] (numpy)."""
-        td = TensorDict({self.policy.in_keys[0]: torch.as_tensor(obs)}, batch_size=obs.shape[:1])
+        td = TensorDict({self.policy.in_keys[0]: torch.tensor(obs)}, batch_size=obs.shape[:1])
         with torch.no_grad():
             return self.policy(td).get(self.policy.out_keys[0]).numpy()
 
