@@ -1,4 +1,4 @@
-"""The TorchRL CACTO-BIC against the JAX one at the same updates and seeds (issue 10's first target).
+"""The TorchRL CACTO-BIC against the JAX one at the same updates and seeds.
 
     taskset -c 0 python -m benchmarks.torchrl_parity [--task CactoPointMass-v0] [--seeds 0 1 2 3 4 5]
         [--updates 5000]
