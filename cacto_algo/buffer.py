@@ -1,6 +1,6 @@
 """The replay buffer: device arrays in a ring, uniform sampling; and the TD(n) targets it stores.
 
-A sample is one state x_k of a kept TO solution (k = 0..T) with its targets (reference/algorithm.md, step 2):
+A sample is one state x_k of a kept TO solution (k = 0..T) with its targets (docs/algorithm.md, "The loop", step 2):
   cost_to_go  Vbar_k = sum_{j=k}^{min(k+n, T)-1} l(x_j, u_j)  (+ l_T(x_T) when the window reaches T),
   x_boot      x_{k+n}, the bootstrap state (x_T, unused, when the window reaches T),
   done        the window reached T: the TD target is Vbar_k alone,

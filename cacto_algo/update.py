@@ -1,6 +1,6 @@
 """The update phase: the training state and K gradient steps as one compiled ``lax.scan``.
 
-One gradient step (reference/algorithm.md, step 3), on one uniformly sampled batch:
+One gradient step (docs/algorithm.md, "The loop", step 3), on one uniformly sampled batch:
   1. critic step   (losses.critic_loss, AdamW),
   2. actor step    (losses.actor_loss with the JUST-UPDATED critic, AdamW),
   3. target update V' <- V' + tau (V - V').

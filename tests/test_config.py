@@ -86,7 +86,11 @@ def test_nested_round_trip():
 
 
 def _flat_files():
-    out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    """The committed config.json files (``git ls-files``; without git, those under benchmarks/results)."""
+    try:
+        out = subprocess.run(["git", "ls-files"], cwd=ROOT, capture_output=True, text=True, check=True).stdout
+    except (OSError, subprocess.CalledProcessError):
+        return sorted(ROOT.glob("benchmarks/results/**/config.json"))
     return [ROOT / p for p in out.splitlines() if p.endswith("config.json")]
 
 
