@@ -2,7 +2,7 @@
 # The AlienGO planner's CACTO-BIC run of the paper (750 000 updates) on an NVIDIA GPU, then its evaluation:
 #   bash benchmarks/gpu_aliengo_planner.sh            # from the repository root, on the GPU machine
 # Writes runs/aliengo-v0-gpu/ and benchmarks/results/aliengo_planner_gpu.json (+ plots/aliengo_planner_gpu/).
-# The same commands as the CPU run of README.md ("The AlienGO step planner"), with the paper's full budget.
+# The same commands as the CPU run of docs/aliengo.md ("The step planner"), with the paper's full budget.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 [ -x .venv/bin/python ] || CACTO_CUDA=1 bash scripts/setup.sh

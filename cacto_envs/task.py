@@ -10,7 +10,7 @@ Notation:
   x [n], u [m] (physical units), xs [T+1, n], us [T, m].
 
 To add a task, subclass :class:`Task` (a frozen dataclass), implement the abstract methods, and call
-``cacto_envs.register_task(MyTask)``; see README.md.
+``cacto_envs.register_task(MyTask)``; see docs/envs.md.
 """
 
 from __future__ import annotations

@@ -32,7 +32,7 @@ from cacto_algo.trajopt import solve_batch
 from cacto_envs import functional
 from cacto_envs.tasks.aliengo import outcomes
 
-#: The task the diagnosis ran on (the README's numbers).
+#: The task the diagnosis ran on (the numbers of docs/aliengo.md).
 TASK = "CactoAlienGoPlanner-v0"
 
 

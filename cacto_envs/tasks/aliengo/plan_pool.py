@@ -1,7 +1,7 @@
 """Trot plans from the step planner's own walks: a pool to train the tracker on the phases the hierarchy asks of it.
 
 The tracker trained on ``trot_plan.random_plan`` alone falls on the planner's phases in the hierarchy (38-40% of
-the episodes, where it never falls on random plans: README, "The AlienGO quadruped"). A pool holds plans of what
+the episodes, where it never falls on random plans: docs/aliengo.md, "The quadruped"). A pool holds plans of what
 the planner does from the hierarchy's start:
 
   1. a start state of the planner task (its room), the robot at rest at the home pose with its trunk at the CoM:
