@@ -78,12 +78,12 @@ def main(task_id: str, rounds: int, steps: int, out: Path = OUT) -> dict:
 
     # the JAX path on the same rows
     buf = _jax_buffer(data)
-    nets = update.init_networks(jax.random.PRNGKey(0), config, task, params)
+    nets = update.init_networks(jax.random.PRNGKey(0), config.update, task, params)
     key = jax.random.PRNGKey(1)
 
     def jax_run(run):
         nonlocal nets
-        nets, m = run(nets, buf, key, params, config=config, task=task, steps=steps)
+        nets, m = run(nets, buf, key, params, config=config.update, task=task, steps=steps)
         jax.block_until_ready(m)
 
     jax_compile = _timed(lambda: (jax_run(update.run_updates), jax_run(update.run_std_updates)))

@@ -64,12 +64,12 @@ def main(task_id: str, jax_steps: int, torch_steps: int, repeats: int, out: Path
     c.buffer.extend(data)
     task, params = c.torch_task.task, c.torch_task.params
     buf = _jax_buffer(data)
-    nets = update.init_networks(jax.random.PRNGKey(0), config, task, params)
+    nets = update.init_networks(jax.random.PRNGKey(0), config.update, task, params)
     key = jax.random.PRNGKey(1)
 
     def jax_run(run, steps):
         nonlocal nets
-        nets, m = run(nets, buf, key, params, config=config, task=task, steps=steps)
+        nets, m = run(nets, buf, key, params, config=config.update, task=task, steps=steps)
         jax.block_until_ready(m)
 
     jax_run(update.run_updates, jax_steps)  # compile
