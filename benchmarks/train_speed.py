@@ -19,8 +19,6 @@ Writes benchmarks/results/train_speed_<backend>.json.
 from __future__ import annotations
 
 import argparse
-import dataclasses
-import json
 import os
 import time
 from pathlib import Path
@@ -34,6 +32,7 @@ from cacto_algo import buffer as replay
 from cacto_algo import evaluate, networks, update
 from cacto_algo.config import CactoConfig, ILQRConfig
 from cacto_algo.provenance import provenance
+from cacto_algo.run import write_json
 from cacto_algo.trajopt import solve_batch
 
 RESULTS = Path(__file__).parent / "results"
@@ -71,23 +70,23 @@ def _filled_buffer(task, params, config: CactoConfig) -> replay.ReplayBuffer:
 
 def bench_updates(task, params, config: CactoConfig, steps: int, repeats: int = 5) -> dict:
     """Compile time and time per update of ``run_updates`` (scans of ``steps``), and XLA's FLOP count."""
-    nets = update.init_networks(jax.random.PRNGKey(0), config, task, params)
+    nets = update.init_networks(jax.random.PRNGKey(0), config.update, task, params)
     buf = _filled_buffer(task, params, config)
     key = jax.random.PRNGKey(2)
     t = time.perf_counter()
-    nets, m = update.run_updates(nets, buf, key, params, config=config, task=task, steps=steps)
+    nets, m = update.run_updates(nets, buf, key, params, config=config.update, task=task, steps=steps)
     jax.block_until_ready(m)
     compile_s = time.perf_counter() - t
     times = []
     for i in range(repeats):
         t = time.perf_counter()
         nets, m = update.run_updates(
-            nets, buf, jax.random.fold_in(key, i), params, config=config, task=task, steps=steps
+            nets, buf, jax.random.fold_in(key, i), params, config=config.update, task=task, steps=steps
         )
         jax.block_until_ready(m)
         times.append((time.perf_counter() - t) / steps)
     batch = replay.sample(buf, key, config.batch_size)
-    step = jax.jit(lambda n, b: update.gradient_step(n, b, config=config, task=task, params=params))
+    step = jax.jit(lambda n, b: update.gradient_step(n, b, config=config.update, task=task, params=params))
     cost = step.lower(nets, batch).compile().cost_analysis()
     cost = cost[0] if isinstance(cost, list) else cost
     return {
@@ -101,7 +100,7 @@ def bench_updates(task, params, config: CactoConfig, steps: int, repeats: int = 
 
 def bench_to_phase(task, params, config: CactoConfig) -> dict:
     """solve_batch of N problems from the naive and from an actor warm start: first call and second call."""
-    nets = update.init_networks(jax.random.PRNGKey(0), config, task, params)
+    nets = update.init_networks(jax.random.PRNGKey(0), config.update, task, params)
     policy = networks.make_policy(config.network, nets.actor, nets.normalizer)
     out = {}
     for warm in ("naive", "actor"):
@@ -169,14 +168,12 @@ def main(task_id: str, batch_sizes: list[int], steps: int, out: str = "") -> dic
         "matmul_gflops": peak,
         "updates": rows,
         "to_phase": to,
-        "config": dataclasses.asdict(config),
+        "config": config.to_dict(),
         "provenance": {**provenance(), "load_average_end": os.getloadavg()},
     }
     path = Path(out) if out else RESULTS / f"train_speed_{jax.default_backend()}.json"
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, path)
+    write_json(path, result)
     print(f"wrote {path}")
     return result
 

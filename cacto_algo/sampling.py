@@ -3,7 +3,7 @@
     x0s = uniform_start_states(task, params, key, n)
     pick = biased_start_states(task, params, key, n, oversampling=10, log_variance=fn)   # pick.selected [n, nx]
 
-Biased initial conditions (reference/algorithm.md, "Std-critic and biased initial conditions"): draw
+Biased initial conditions (docs/algorithm.md): draw
 ``oversampling * n`` candidates from the task's start distribution, drop the infeasible ones
 (``task.is_feasible``; the built-in samplers never return one, a third party's might), score each by the
 std-critic's predicted log-variance s(x) of the critic's error, and keep the ``n`` highest. Ranking by s or by

@@ -16,7 +16,6 @@ cosh(w dt) ~ 2.7 per phase and its cost leaves float32) (:func:`rollout_scores`)
 
 from __future__ import annotations
 
-import dataclasses
 import time
 
 import jax
@@ -121,7 +120,7 @@ def diagnose(rooms: int = 1000, updates: int = 15000, task_id: str = TASK) -> di
     )
     report["cacto_update"] = {}
     for weight in (1e3, config.gradient_weight):
-        run_config = dataclasses.replace(config, gradient_weight=weight)
+        run_config = config.replace(gradient_weight=weight).update
         nets = update.init_networks(jax.random.PRNGKey(0), run_config, task, params)
         nets, metrics = update.run_updates(
             nets, buf, jax.random.PRNGKey(2), params, config=run_config, task=task, steps=updates
