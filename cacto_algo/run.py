@@ -250,6 +250,70 @@ def evaluates(iteration: int, eval_every: int, last: bool) -> bool:
     return (iteration + 1) % eval_every == 0 or last
 
 
+def iteration_end(prog, iteration: int, phase, done_steps: int, clock: Clock, total_updates: int, stopped: bool):
+    """The counters after iteration ``iteration``, and whether it is the run's last.
+
+    Args:
+      prog: the counters before it (``checkpoint.Progress``).
+      iteration: its index (0-based).
+      phase: its TO phase (``cacto_algo.phase.Phase``: ``solved`` problems, of which ``failed`` were dropped).
+      done_steps: the gradient steps it did.
+      clock: the run's clock (the new counters' ``wall_seconds``).
+      total_updates: the run's update budget.
+      stopped: the wall-time budget ran out during its update phase.
+
+    Returns:
+      (the new ``checkpoint.Progress``, last): last when the run stopped or spent its update budget.
+    """
+    from cacto_algo import checkpoint  # imports jax: not at this module's import (the CLI's start-up)
+
+    prog = checkpoint.Progress(
+        iteration=iteration + 1,
+        updates=prog.updates + done_steps,
+        to_problems=prog.to_problems + phase.solved,
+        to_failed=prog.to_failed + phase.failed,
+        wall_seconds=clock.seconds(),
+    )
+    return prog, stopped or prog.updates >= total_updates
+
+
+def iteration_row(iteration: int, prog, phase, *, seconds: dict, buffer_size: int, means: dict, extra=None) -> dict:
+    """The metrics row of iteration ``iteration``, the same fields in the same order for every backend.
+
+    Fields: iteration, the counters after it (updates, to_problems, to_failed), the TO phase's fields
+    (``phase.metrics()``), the backend's ``extra`` fields, the timings ``seconds`` (to_seconds, update_seconds,
+    std_seconds), buffer_size, and the means of the update phase's metrics ``means``. The evaluation (``eval``) and
+    ``wall_seconds`` (:func:`record_iteration`) are added after.
+    """
+    return {
+        "iteration": iteration,
+        "updates": prog.updates,
+        "to_problems": prog.to_problems,
+        "to_failed": prog.to_failed,
+        **phase.metrics(),
+        **(extra or {}),
+        **seconds,
+        "buffer_size": buffer_size,
+        **means,
+    }
+
+
+def record_iteration(row: dict, prog, clock: Clock, metrics: list, rd: RunDir | None, save):
+    """Close an iteration: stamp the run's wall time on its counters and its row, keep the row in ``metrics``,
+    and with a run directory append it to metrics.jsonl and checkpoint with ``save(prog)``.
+
+    Returns:
+      The counters with the wall time stamped.
+    """
+    prog = dataclasses.replace(prog, wall_seconds=clock.seconds())
+    row["wall_seconds"] = prog.wall_seconds
+    metrics.append(row)
+    if rd is not None:
+        rd.append_metrics(row)
+        save(prog)
+    return prog
+
+
 def progress_bar(total: int, initial: int, enabled: bool, desc: str = "updates"):
     """The run's progress bar over its update budget (tqdm on stderr; disabled: a no-op bar)."""
     from tqdm import tqdm
@@ -274,9 +338,12 @@ __all__ = [
     "check_resume",
     "check_seed",
     "evaluates",
+    "iteration_end",
+    "iteration_row",
     "iteration_updates",
     "json_safe",
     "open_run",
     "progress_bar",
+    "record_iteration",
     "write_json",
 ]

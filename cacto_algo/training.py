@@ -285,27 +285,16 @@ def train(
                 sums.update(std_sums)
             t_std = time.perf_counter() - t_std
             state = TrainState(nets=nets, buffer=state.buffer, key=key)
-            prog = checkpoint.Progress(
-                iteration=i + 1,
-                updates=prog.updates + done_steps,
-                to_problems=prog.to_problems + ph.solved,
-                to_failed=prog.to_failed + ph.failed,
-                wall_seconds=clock.seconds(),
+            prog, last = run.iteration_end(prog, i, ph, done_steps, clock, config.total_updates, stopped)
+            row = run.iteration_row(
+                i,
+                prog,
+                ph,
+                extra={"to_actor_warm_start_share": ph.actor_share},
+                seconds={"to_seconds": t_to, "update_seconds": t_upd, "std_seconds": t_std},
+                buffer_size=int(state.buffer.size),
+                means={k: v / max(done_steps, 1) for k, v in sums.items()},
             )
-            last = stopped or prog.updates >= config.total_updates
-            row = {
-                "iteration": i,
-                "updates": prog.updates,
-                "to_problems": prog.to_problems,
-                "to_failed": prog.to_failed,
-                **ph.metrics(),
-                "to_actor_warm_start_share": ph.actor_share,
-                "to_seconds": t_to,
-                "update_seconds": t_upd,
-                "std_seconds": t_std,
-                "buffer_size": int(state.buffer.size),
-                **{k: v / max(done_steps, 1) for k, v in sums.items()},
-            }
             if run.evaluates(i, config.eval_every, last):
                 final_eval, _ = evaluate_policy(task, params, config, state.nets, evalset)
                 row["eval"] = final_eval
@@ -318,18 +307,16 @@ def train(
                     G=f"{pol['gap_closed']:.2f}",
                     refresh=True,
                 )
-            prog = dataclasses.replace(prog, wall_seconds=clock.seconds())
-            row["wall_seconds"] = prog.wall_seconds
-            metrics.append(row)
-            if rd is not None:
-                rd.append_metrics(row)
-                checkpoint.save(
-                    rd.checkpoints,
-                    state,
-                    prog,
-                    keep=config.keep_checkpoints,
-                    extra={"task": task.id, "seed": seed},
-                )
+            prog = run.record_iteration(
+                row,
+                prog,
+                clock,
+                metrics,
+                rd,
+                lambda p, s=state: checkpoint.save(
+                    rd.checkpoints, s, p, keep=config.keep_checkpoints, extra={"task": task.id, "seed": seed}
+                ),
+            )
             if callback is not None and callback(row, state):
                 break
             if last:

@@ -131,6 +131,19 @@ def std_step(nets: Networks, batch: replay.Batch, *, config: UpdateConfig, task:
     return dataclasses.replace(nets, std_critic=optax.apply_updates(nets.std_critic, updates), std_opt=std_opt), metrics
 
 
+def _scan_steps(step, nets, buffer, key, params, config: UpdateConfig, task: Task, steps: int):
+    """``steps`` applications of ``step`` (:func:`gradient_step` or :func:`std_step`) as one ``lax.scan``, each on
+    a batch of ``config.batch_size`` rows drawn with its own key split from ``key``; the new networks and the
+    means of the steps' metrics."""
+
+    def body(carry, step_key):
+        batch = replay.sample(buffer, step_key, config.batch_size)
+        return step(carry, batch, config=config, task=task, params=params)
+
+    nets, metrics = jax.lax.scan(body, nets, jax.random.split(key, steps))
+    return nets, jax.tree_util.tree_map(jnp.mean, metrics)
+
+
 @functools.partial(jax.jit, static_argnames=("config", "task", "steps"), donate_argnames=("nets",))
 def run_updates(
     nets: Networks,
@@ -147,13 +160,7 @@ def run_updates(
     Compiled once per (``config``, ``task``, ``steps``, the shapes of the arrays): ``config`` is the update section.
     """
 
-    def body(carry, step_key):
-        batch = replay.sample(buffer, step_key, config.batch_size)
-        carry, metrics = gradient_step(carry, batch, config=config, task=task, params=params)
-        return carry, metrics
-
-    nets, metrics = jax.lax.scan(body, nets, jax.random.split(key, steps))
-    return nets, jax.tree_util.tree_map(jnp.mean, metrics)
+    return _scan_steps(gradient_step, nets, buffer, key, params, config, task, steps)
 
 
 @functools.partial(jax.jit, static_argnames=("config", "task", "steps"), donate_argnames=("nets",))
@@ -171,12 +178,7 @@ def run_std_updates(
     if nets.std_critic is None:
         raise ValueError("these networks have no std-critic (config.std_critic is False)")
 
-    def body(carry, step_key):
-        batch = replay.sample(buffer, step_key, config.batch_size)
-        return std_step(carry, batch, config=config, task=task, params=params)
-
-    nets, metrics = jax.lax.scan(body, nets, jax.random.split(key, steps))
-    return nets, jax.tree_util.tree_map(jnp.mean, metrics)
+    return _scan_steps(std_step, nets, buffer, key, params, config, task, steps)
 
 
 __all__ = [

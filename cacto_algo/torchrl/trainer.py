@@ -280,39 +280,29 @@ def train(
             if c.std_loss is not None:  # its batches: a generator of (seed, iteration), so a resume redraws them
                 std_metrics = std_phase(c, done_steps, torch.Generator().manual_seed(_std_seed(seed, i)))
             t_std = time.perf_counter() - t_std
-            prog = checkpoint.Progress(
-                iteration=i + 1,
-                updates=prog.updates + done_steps,
-                to_problems=prog.to_problems + phase.solved,
-                to_failed=prog.to_failed + phase.failed,
-                wall_seconds=clock.seconds(),
+            prog, last = run.iteration_end(prog, i, phase, done_steps, clock, config.total_updates, stopped)
+            row = run.iteration_row(
+                i,
+                prog,
+                phase,
+                seconds={"to_seconds": phase_row["to_seconds"], "update_seconds": t_upd, "std_seconds": t_std},
+                buffer_size=len(c.buffer),
+                means={**_mean_metrics(rows), **_mean_metrics(std_metrics)},
             )
-            last = stopped or prog.updates >= config.total_updates
-            row = {
-                "iteration": i,
-                "updates": prog.updates,
-                "to_problems": prog.to_problems,
-                "to_failed": prog.to_failed,
-                **phase.metrics(),
-                "to_seconds": phase_row["to_seconds"],
-                "update_seconds": t_upd,
-                "std_seconds": t_std,
-                "buffer_size": len(c.buffer),
-                **_mean_metrics(rows),
-                **_mean_metrics(std_metrics),
-            }
             if run.evaluates(i, config.eval_every, last):
                 policy = networks.make_policy(config.network, c.actor.jax_layers(), c.actor.jax_normalizer())
                 final_eval, _ = training.evaluate_actor(task, params, config, policy, evalset)
                 row["eval"] = final_eval
                 pol = final_eval["policy"]
                 bar.set_postfix(it=i, R=f"{pol['best_basin_rate']:.2f}", G=f"{pol['gap_closed']:.2f}", refresh=True)
-            prog = dataclasses.replace(prog, wall_seconds=clock.seconds())
-            row["wall_seconds"] = prog.wall_seconds
-            metrics.append(row)
-            if rd is not None:
-                rd.append_metrics(row)
-                checkpoints.save(rd.checkpoints, c, prog, config.keep_checkpoints, extra=_extra(task_id, seed))
+            prog = run.record_iteration(
+                row,
+                prog,
+                clock,
+                metrics,
+                rd,
+                lambda p: checkpoints.save(rd.checkpoints, c, p, config.keep_checkpoints, extra=_extra(task_id, seed)),
+            )
             if callback is not None and callback(row, c):
                 break
             if last:
