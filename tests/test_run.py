@@ -151,3 +151,47 @@ def test_phase_metrics_and_counts():
     assert (
         row["to_mean_cost"] is None and row["to_start_sampling"] == "uniform" and "bic_selected_log_variance" not in row
     )
+
+
+def test_the_end_of_an_iteration(tmp_path):
+    solution = types.SimpleNamespace(
+        converged=np.array([True, True]), iterations=np.array([2, 4]), cost=np.array([1.0, 3.0])
+    )
+    ilqr = types.SimpleNamespace(max_iter=10)
+    phase = Phase(2, solution, np.array([True, False]), None, "actor", ilqr, None, 1.0, {}, "distribution")
+    before = checkpoint.Progress(iteration=2, updates=30, to_problems=40, to_failed=3, wall_seconds=5.0)
+    clock = run.Clock(before=5.0)
+    prog, last = run.iteration_end(before, 2, phase, 20, clock, total_updates=60, stopped=False)
+    assert (prog.iteration, prog.updates, prog.to_problems, prog.to_failed) == (3, 50, 42, 4)
+    assert prog.wall_seconds >= 5.0 and not last
+    assert run.iteration_end(before, 2, phase, 30, clock, total_updates=60, stopped=False)[1]  # the budget is spent
+    assert run.iteration_end(before, 2, phase, 1, clock, total_updates=60, stopped=True)[1]  # out of time
+    row = run.iteration_row(
+        2,
+        prog,
+        phase,
+        extra={"to_actor_warm_start_share": 1.0},
+        seconds={"to_seconds": 1.5, "update_seconds": 2.5, "std_seconds": 0.5},
+        buffer_size=99,
+        means={"critic_loss": 0.25},
+    )
+    assert list(row)[:4] == ["iteration", "updates", "to_problems", "to_failed"]
+    assert row["iteration"] == 2 and row["updates"] == 50 and row["to_batch"] == 2 and row["to_mean_cost"] == 1.0
+    assert list(row)[-6:] == [
+        "to_actor_warm_start_share",
+        "to_seconds",
+        "update_seconds",
+        "std_seconds",
+        "buffer_size",
+        "critic_loss",
+    ]
+    # recorded: the wall time stamped on both, the row kept, appended to metrics.jsonl, one checkpoint saved
+    rd, metrics, saved = run.RunDir(tmp_path / "r"), [], []
+    rd.start({"task": TASK_ID, "seed": 0, "config": CONFIG.to_dict()}, [])
+    stamped = run.record_iteration(row, prog, clock, metrics, rd, saved.append)
+    assert stamped.wall_seconds >= prog.wall_seconds and row["wall_seconds"] == stamped.wall_seconds
+    assert metrics == [row] and saved == [stamped]
+    assert rd.read_metrics() == [json.loads(json.dumps(row))]
+    # no run directory: the row is kept, nothing is written
+    assert run.record_iteration(dict(row), prog, clock, metrics, None, saved.append).iteration == 3
+    assert len(metrics) == 2 and len(saved) == 1
