@@ -34,7 +34,7 @@ import jax
 import torch
 
 from benchmarks import cells
-from benchmarks.torchrl_speed import _jax_buffer
+from benchmarks.torchrl_speed import jax_buffer
 from cacto_algo import update
 from cacto_algo.config import CactoConfig
 from cacto_algo.provenance import provenance
@@ -77,7 +77,7 @@ def main(task_id: str, rounds: int, steps: int, out: Path = OUT) -> dict:
     task, params = c.torch_task.task, c.torch_task.params
 
     # the JAX path on the same rows
-    buf = _jax_buffer(data)
+    buf = jax_buffer(data)
     nets = update.init_networks(jax.random.PRNGKey(0), config.update, task, params)
     key = jax.random.PRNGKey(1)
 

@@ -33,7 +33,7 @@ from cacto_algo.torchrl import trainer
 OUT = Path(__file__).resolve().parent / "results" / "torchrl_speed_cpu.json"
 
 
-def _jax_buffer(data) -> replay.ReplayBuffer:
+def jax_buffer(data) -> replay.ReplayBuffer:
     """The collector's rows as a full JAX replay buffer (capacity = the rows)."""
     get = lambda k: jnp.asarray(data[k].numpy())  # noqa: E731
     batch = replay.Batch(
@@ -63,7 +63,7 @@ def main(task_id: str, jax_steps: int, torch_steps: int, repeats: int, out: Path
     data = c.collector.next()  # one naive TO phase: the same rows for both paths
     c.buffer.extend(data)
     task, params = c.torch_task.task, c.torch_task.params
-    buf = _jax_buffer(data)
+    buf = jax_buffer(data)
     nets = update.init_networks(jax.random.PRNGKey(0), config.update, task, params)
     key = jax.random.PRNGKey(1)
 
