@@ -47,6 +47,7 @@ from brax.training.agents.ppo import losses as ppo_losses
 from brax.training.agents.ppo import networks as ppo_networks
 
 from cacto_algo.cat import core
+from cacto_algo.run import check_seed
 
 VIOLATIONS_KEY = "constraint_violations"
 
@@ -418,8 +419,7 @@ def train(
     Raises:
       ValueError: bad config or seed; an env without violations of the spec's shape.
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
-        raise ValueError(f"seed must be an int in [0, 2**32), got {seed!r}")
+    seed = check_seed(seed)
     cfg = config
     wrapped = wrap_env(env, spec, cfg)
     key = jax.random.PRNGKey(int(seed))

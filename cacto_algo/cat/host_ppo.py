@@ -34,6 +34,7 @@ from brax.training import types as brax_types
 
 from cacto_algo.cat import core
 from cacto_algo.cat.brax_ppo import CaTPPOConfig, CaTPPOResult, Learner, TrainingState
+from cacto_algo.run import check_seed
 
 
 class HostSnapshot(NamedTuple):
@@ -94,8 +95,7 @@ def train(
     Returns:
       A ``CaTPPOResult`` (``env_state``: the final :class:`core.CaTState`).
     """
-    if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= int(seed) < 2**32:
-        raise ValueError(f"seed must be an int in [0, 2**32), got {seed!r}")
+    seed = check_seed(seed)
     if steps_per_epoch < 1:
         raise ValueError(f"steps_per_epoch must be positive, got {steps_per_epoch}")
     cfg = config
