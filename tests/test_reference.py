@@ -1,0 +1,158 @@
+"""The reference-optimum search's pure pieces: the warm-start families, the best-solution bookkeeping, the
+neighbour rounds' problems and the atomic merge into the JSON file (no iLQR solve: the search itself takes hours
+and is checked against the committed reference in test_evaluate)."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+import cacto_envs
+from cacto_algo import evaluate, reference, run
+from cacto_algo.warm_start_families import (
+    car_heading_actions,
+    constant_actions,
+    family_actions,
+    random_smooth_actions,
+    two_phase_actions,
+)
+
+
+def _in_unit_box(a: np.ndarray) -> bool:
+    return bool(np.all(np.isfinite(a)) and np.all(np.abs(a) <= 1.0 + 1e-6))
+
+
+def _grid(points, headings) -> evaluate.EvalGrid:
+    points = np.asarray(points, float)
+    x0s = np.zeros((points.shape[0], 6), np.float32)
+    x0s[:, :2], x0s[:, 2] = points, headings
+    return evaluate.EvalGrid(x0s=x0s, points=points, skipped_points=np.zeros((0, 2)))
+
+
+def test_constant_actions_are_held_directions_times_magnitudes():
+    a = constant_actions(50)
+    assert a.shape == (32, 50, 2) and a.dtype == np.float32 and _in_unit_box(a)
+    assert np.array_equal(a, np.broadcast_to(a[:, :1], a.shape))  # held over the episode
+    norms = np.linalg.norm(a[:, 0], axis=1)
+    np.testing.assert_allclose(norms, [1.0] * 16 + [0.5] * 16, atol=1e-6)
+    np.testing.assert_allclose(a[0, 0], [1.0, 0.0], atol=1e-6)
+    np.testing.assert_allclose(a[4, 0], [0.0, 1.0], atol=1e-6)  # counter-clockwise from +x
+    assert constant_actions(10, n_directions=4, magnitudes=(1.0,)).shape == (4, 10, 2)
+
+
+def test_two_phase_actions_switch_once_per_sequence():
+    point_mass, car = cacto_envs.make_task("CactoPointMass-v0"), cacto_envs.make_task("CactoDubinsCar-v0")
+    for task, count, first in ((point_mass, 12, (0.0, 1.0)), (car, 24, (1.0, 0.5))):
+        a = two_phase_actions(task, 100)
+        assert a.shape == (count, 100, 2) and a.dtype == np.float32 and _in_unit_box(a)
+        changes = np.sum(np.any(np.diff(a, axis=1) != 0, axis=2), axis=1)
+        assert np.all(changes == 1)
+        np.testing.assert_allclose(a[0, 0], first)
+    switch_at = np.argmax(np.any(np.diff(two_phase_actions(point_mass, 100), axis=1) != 0, axis=2), axis=1) + 1
+    assert set(switch_at) == {20, 35, 50}
+
+
+def test_random_smooth_actions_are_seeded_bounded_and_smooth():
+    a = random_smooth_actions(np.random.default_rng(0), 3, 5, 80)
+    assert a.shape == (3, 5, 80, 2) and a.dtype == np.float32 and _in_unit_box(a)
+    assert np.array_equal(a, random_smooth_actions(np.random.default_rng(0), 3, 5, 80))
+    assert not np.array_equal(a, random_smooth_actions(np.random.default_rng(1), 3, 5, 80))
+    # 3 cosine modes over the episode: a step changes an action by at most sum_j |c_j| pi j / T, a few 0.1
+    assert np.max(np.abs(np.diff(a, axis=2))) < 0.5
+    assert np.mean(np.abs(a) < 1.0) > 0.3  # not a clipped bang-bang
+
+
+def test_car_heading_actions_turn_to_the_compass_headings():
+    task = cacto_envs.make_task("CactoDubinsCar-v0")
+    params = task.default_params()
+    rate = float(params.u_max[0]) * task.dt
+    headings = np.array([0.0, 1.0, -2.5])
+    a = car_heading_actions(task, params, _grid([[3, 0], [4, 0], [5, 0]], headings).x0s)
+    assert a.shape == (3, 24, task.horizon, 2) and a.dtype == np.float32 and _in_unit_box(a)
+    same_angle = lambda a, b: abs(np.exp(1j * a) - np.exp(1j * b)) < 1e-5  # noqa: E731
+    for i, theta0 in enumerate(headings):
+        for n, first in ((30, 0), (50, 12)):
+            for j in range(8):  # the plain drives: turn to psi_j, then jerk +1 for n steps, -1 for n steps
+                seq = a[i, first + j]
+                assert same_angle(theta0 + rate * seq[:, 0].sum(), 2 * np.pi * j / 8)
+                assert np.sum(seq[:, 1] == 1.0) == n and np.sum(seq[:, 1] == -1.0) == n
+            for j in range(8, 12):  # up or down first, then a turn to 180 deg
+                assert same_angle(theta0 + rate * a[i, first + j, :, 0].sum(), np.pi)
+
+
+def test_family_actions_names_and_counts():
+    grid = _grid([[3, -1], [3, 0], [4, 0], [5, 1]], [0.0, 0.5, -0.5, 3.0])
+    for task_id, names, counts in (
+        ("CactoPointMass-v0", ["constant", "two-phase", "random smooth"], [32, 12, 3]),
+        ("CactoDubinsCar-v0", ["constant", "two-phase", "heading", "random smooth"], [32, 24, 24, 3]),
+    ):
+        task = cacto_envs.make_task(task_id)
+        families = family_actions(task, task.default_params(), grid, np.random.default_rng(0), 3)
+        assert list(families) == names
+        for name, count in zip(names, counts, strict=True):
+            assert families[name].shape == (4, count, task.horizon, 2), name
+            assert _in_unit_box(families[name]), name
+
+
+def _result(cost, us, success) -> evaluate.WarmStartResult:
+    cost = np.asarray(cost, float)
+    return evaluate.WarmStartResult(
+        cost=cost, success=np.asarray(success, bool), warm_start_cost=cost, xs=np.zeros((0,)),
+        us=np.asarray(us, np.float32), iterations=np.zeros(cost.shape, int), seconds=0.0,
+    )  # fmt: skip
+
+
+def test_best_keeps_the_lowest_offer_and_reports_real_improvements():
+    best = reference.Best(3, 4, 2)
+    us = np.arange(4 * 4 * 2, dtype=np.float32).reshape(4, 4, 2)
+    improved = best.offer(np.array([0, 0, 1, 2]), _result([5.0, 3.0, np.nan, 7.0], us, [1, 0, 1, 1]), "a")
+    assert improved.tolist() == [True, False, True]
+    np.testing.assert_array_equal(best.cost, [3.0, np.inf, 7.0])  # a NaN cost is never kept
+    np.testing.assert_array_equal(best.us[0], us[1])
+    assert best.family.tolist() == ["a", "none", "a"] and best.converged.tolist() == [False, False, True]
+    # lower by less than IMPROVE_RTOL (relative, floor 1): kept, but not worth propagating
+    tiny = 3.0 - 0.5 * reference.IMPROVE_RTOL * 3.0
+    improved = best.offer(np.array([0, 2]), _result([tiny, 8.0], us[:2], [1, 1]), "b")
+    assert improved.tolist() == [False, False, False]
+    assert best.cost[0] == tiny and best.family.tolist() == ["b", "none", "a"] and best.converged[0]
+
+
+def test_neighbour_pairs_of_a_grid_with_a_hole():
+    points = np.array([[x, y] for x in (0, 1, 2) for y in (-1, 0, 1) if (x, y) != (2, 1)], float)  # 8 points
+    centre = 4  # (1, 0)
+    changed, converged = np.zeros(8, bool), np.ones(8, bool)
+    assert reference.neighbour_pairs(points, changed, converged) == []
+    changed[centre] = True
+    pairs = reference.neighbour_pairs(points, changed, converged)
+    assert pairs == [(i, centre) for i in range(8) if i != centre]  # every other point touches (1, 0)
+    converged[centre] = False  # a best that stopped at the cap goes on from itself, after the neighbours
+    assert reference.neighbour_pairs(points, changed, converged) == [*pairs, (centre, centre)]
+    changed[:] = False
+    changed[0] = True  # the corner (0, -1): its neighbours (0, 0), (1, -1), (1, 0)
+    assert reference.neighbour_pairs(points, changed, np.ones(8, bool)) == [(1, 0), (3, 0), (4, 0)]
+
+
+def test_merge_task_keeps_other_tasks_and_writes_atomically(tmp_path, monkeypatch):
+    path = tmp_path / "data" / "reference.json"
+    assert reference.merge_task("CactoPointMass-v0", {"best": [1.0]}, path) == path  # creates the directory
+    path.write_text(json.dumps({"benchmark": "old", "tasks": {"Zeta-v0": {"best": [2.0]}, "Alpha-v0": {"x": 1}}}))
+    reference.merge_task("CactoPointMass-v0", {"best": [3.0, float("nan")]}, path)
+    data = json.loads(path.read_text())
+    assert data["benchmark"] == "reference_optimum" and data["description"].startswith("The reference optimum")
+    assert list(data["tasks"]) == ["Alpha-v0", "CactoPointMass-v0", "Zeta-v0"]  # others kept, sorted by id
+    assert data["tasks"]["Zeta-v0"] == {"best": [2.0]} and data["tasks"]["Alpha-v0"] == {"x": 1}
+    entry = data["tasks"]["CactoPointMass-v0"]
+    assert entry["best"] == [3.0, None] and "provenance" in entry  # plain JSON (run.json_safe)
+    assert sorted(p.name for p in path.parent.iterdir()) == ["reference.json"]  # no temporary file left
+    # a write that fails before the rename leaves the old file whole, and no temporary file
+    before = path.read_text()
+
+    def fail(*args):
+        raise OSError("disk full")
+
+    monkeypatch.setattr(run.os, "replace", fail)
+    with pytest.raises(OSError, match="disk full"):
+        reference.merge_task("Alpha-v0", {"x": 2}, path)
+    assert path.read_text() == before and sorted(p.name for p in path.parent.iterdir()) == ["reference.json"]
