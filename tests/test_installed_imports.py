@@ -74,8 +74,8 @@ print(json.dumps(report))
 """
 
 
-# ~25 s: imports every module (jax, brax, mujoco, casadi, torch) in a fresh interpreter; in the default run, as the
-# check that an installed cacto works without the checkout
+@pytest.mark.slow  # ~25 s: imports every module (jax, brax, mujoco, casadi, torch) in a fresh interpreter; the default
+# run keeps the static checks below (no installed module names baselines or benchmarks)
 def test_every_installed_module_imports_without_the_checkout_only_packages(tmp_path):
     script = SCRIPT.format(blocked=CHECKOUT_ONLY, optional=OPTIONAL, packages=PACKAGES)
     env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
