@@ -9,8 +9,8 @@ For each feasible point i a provider (a policy rolled out in closed loop, ``poli
 sequence) gives a warm start; iLQR solves the TO problem from it and J_i is the cost it reaches. The scores (``score``):
   mean cost    mean_i J_i over the feasible grid (the papers' metric);
   R            best-basin rate: the share of points with J_i <= J_best,i + max(1% |J_best,i|, 0.5), where
-               J_best,i is the best cost known at point i (``ReferenceOptimum``, from
-               ``python -m benchmarks.reference_optimum``);
+               J_best,i is the best cost known at point i (``ReferenceOptimum``, from the search of
+               ``cacto_algo.reference``, run per task by ``python -m benchmarks.reference_optimum``);
   G            gap closed: (mean J_naive - mean J) / (mean J_naive - mean J_best), 0 for the naive (zero)
                warm start, 1 for the best known costs at every point.
 The scores themselves (pure numpy) live in ``cacto_algo.scores``, re-exported here.
@@ -356,7 +356,7 @@ def reference_warm_starts(task: Task, grid: EvalGrid, params: Params | None = No
 
 def reference_path() -> Path:
     """cacto_algo/data/reference_optimum.json (package data: the installed CLI scores R and G with it), written by
-    ``python -m benchmarks.reference_optimum``."""
+    ``cacto_algo.reference.merge_task`` (``python -m benchmarks.reference_optimum``)."""
     return Path(__file__).resolve().parent / "data" / "reference_optimum.json"
 
 

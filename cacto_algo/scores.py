@@ -64,8 +64,9 @@ class Scores:
 class ReferenceOptimum:
     """The best known TO cost at each feasible grid point of a task, and the reference rows' costs there.
 
-    Written by ``python -m benchmarks.reference_optimum`` (many diverse warm starts per point, the best TO
-    cost kept); read with :func:`load_reference`. For the task's default params and float32.
+    Written by the search of ``cacto_algo.reference`` (``python -m benchmarks.reference_optimum``: many diverse
+    warm starts per point, the best TO cost kept); read with :func:`load_reference`. For the task's default
+    params and float32.
 
     Attributes:
       task_id: the task.
