@@ -44,54 +44,18 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import platform
-import subprocess
 import sys
 from pathlib import Path
 
-import jax
 import numpy as np
 
 from cacto_algo.aliengo.tracker_eval import foot_placement
 from cacto_algo.aliengo.tracker_train import TrackerOptions, start_point, train
+from cacto_algo.provenance import provenance
+from cacto_algo.run import write_json
 from cacto_envs.tasks.aliengo import tracking
 
 RESULTS = Path(__file__).resolve().parent / "results"
-
-
-def _write_atomic(path: Path, payload: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    with open(tmp, "wb") as f:
-        f.write(payload)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
-
-
-def _environment() -> dict:
-    def git(*cmd):
-        try:
-            return subprocess.run(["git", *cmd], capture_output=True, text=True, check=True).stdout.strip()
-        except (OSError, subprocess.CalledProcessError):
-            return None
-
-    import brax
-    import mujoco
-
-    return {
-        "device": str(jax.devices()[0]),
-        "backend": jax.default_backend(),
-        "cpu": platform.processor() or platform.machine(),
-        "omp_num_threads": os.environ.get("OMP_NUM_THREADS"),
-        "versions": {
-            "python": platform.python_version(),
-            "jax": jax.__version__,
-            "brax": brax.__version__,
-            "mujoco": mujoco.__version__,
-        },
-        "git_commit": git("rev-parse", "HEAD"),
-        "git_dirty": bool(git("status", "--porcelain", "--untracked-files=no")),
-    }
 
 
 def plot(curve: list[dict], path: Path) -> None:
@@ -217,7 +181,7 @@ def main(argv: list[str] | None = None) -> int:
         results = Path(args.results)
         report_json = json.loads(results.read_text()) if results.exists() else {}
         report_json["foot_placement"] = rows
-        _write_atomic(results, (json.dumps(report_json, indent=2) + "\n").encode())
+        write_json(results, report_json, indent=2)
         print(json.dumps(rows, indent=1))
         return 0
 
@@ -252,12 +216,12 @@ def main(argv: list[str] | None = None) -> int:
         "wall_s": round(wall, 1),
         "epochs": outcome.epochs,
         "curve": curve,
-        "environment": _environment(),
+        "environment": {**provenance(), "omp_num_threads": os.environ.get("OMP_NUM_THREADS")},
     }
     if "foot_placement" in previous:
         report_json["foot_placement"] = previous["foot_placement"]  # written by --foot-placement, kept
     results.parent.mkdir(parents=True, exist_ok=True)
-    _write_atomic(results, (json.dumps(report_json, indent=2) + "\n").encode())
+    write_json(results, report_json, indent=2)
     plot(curve, Path(args.plots) / "learning_curve.png")
     first, last = curve[0], curve[-1]
     print(
