@@ -6,6 +6,8 @@ A sample is one state x_k of a kept TO solution (k = 0..T) with its targets (doc
   done        the window reached T: the TD target is Vbar_k alone,
   value_grad  V_x at x_k from the iLQR backward pass at the solution (the Sobolev target),
   terminal    k = T: the state at the horizon end (no control is chosen there: the actor skips it).
+  action      (imitation runs only; else None) the solution's control u_k as a Gymnasium action in [-1, 1]^m
+              (``functional.control_to_action``), zeros at k = T: the target of the actor's imitation term.
 The TD target is y = Vbar + (1 - done) V_target(x_boot).
 
 Everything is jitted with static shapes: a TO batch of B problems always inserts B (T + 1) rows, of which the
@@ -21,6 +23,7 @@ import functools
 import jax
 import jax.numpy as jnp
 
+from cacto_envs import functional
 from cacto_envs.task import Params, Task
 
 
@@ -35,6 +38,7 @@ class Batch:
     done: jax.Array  # [S] bool
     value_grad: jax.Array  # [S, n]
     terminal: jax.Array  # [S] bool
+    action: jax.Array | None = None  # [S, m], or None (a buffer without the imitation targets)
 
 
 @jax.tree_util.register_dataclass
@@ -51,7 +55,8 @@ class ReplayBuffer:
         return int(self.data.cost_to_go.shape[0])
 
 
-def empty_buffer(capacity: int, state_dim: int, dtype=jnp.float32) -> ReplayBuffer:
+def empty_buffer(capacity: int, state_dim: int, dtype=jnp.float32, action_dim: int | None = None) -> ReplayBuffer:
+    """An empty ring; ``action_dim`` (the task's control_dim) adds the imitation targets ``Batch.action``."""
     z = lambda *s: jnp.zeros((capacity, *s), dtype)  # noqa: E731
     data = Batch(
         x=z(state_dim),
@@ -60,6 +65,7 @@ def empty_buffer(capacity: int, state_dim: int, dtype=jnp.float32) -> ReplayBuff
         done=jnp.zeros((capacity,), bool),
         value_grad=z(state_dim),
         terminal=jnp.zeros((capacity,), bool),
+        action=None if action_dim is None else z(action_dim),
     )
     return ReplayBuffer(data=data, ptr=jnp.zeros((), jnp.int32), size=jnp.zeros((), jnp.int32))
 
@@ -82,6 +88,13 @@ def td_targets(task: Task, params: Params, xs: jax.Array, us: jax.Array, value_g
     return Batch(x=xs, cost_to_go=cost_to_go, x_boot=x_boot, done=done, value_grad=value_grad, terminal=k == horizon)
 
 
+def solution_actions(task: Task, params: Params, us: jax.Array) -> jax.Array:
+    """The imitation targets of ONE trajectory (us [T, m]): its controls as actions clipped to [-1, 1] (the actor's
+    range; the soft control walls let TO step slightly past the bounds), then a zero row: [T + 1, m]."""
+    actions = jnp.clip(jax.vmap(lambda u: functional.control_to_action(task, params, u))(us), -1.0, 1.0)
+    return jnp.concatenate([actions, jnp.zeros_like(actions[:1])])
+
+
 @functools.partial(jax.jit, static_argnames=("task", "n"), donate_argnames=("buffer",))
 def add_solutions(
     buffer: ReplayBuffer,
@@ -99,6 +112,9 @@ def add_solutions(
     kept rows are written.
     """
     rows = jax.vmap(td_targets, in_axes=(None, None, 0, 0, 0, None))(task, params, xs, us, value_grad, n)
+    if buffer.data.action is not None:
+        actions = jax.vmap(solution_actions, in_axes=(None, None, 0))(task, params, us)
+        rows = dataclasses.replace(rows, action=actions)
     rows = jax.tree_util.tree_map(lambda a: a.reshape((-1, *a.shape[2:])), rows)
     per = xs.shape[1]
     valid = jnp.repeat(keep, per)
@@ -124,4 +140,4 @@ def sample(buffer: ReplayBuffer, key: jax.Array, batch_size: int) -> Batch:
     return jax.tree_util.tree_map(lambda a: a[index], buffer.data)
 
 
-__all__ = ["Batch", "ReplayBuffer", "empty_buffer", "td_targets", "add_solutions", "sample"]
+__all__ = ["Batch", "ReplayBuffer", "empty_buffer", "td_targets", "solution_actions", "add_solutions", "sample"]

@@ -194,6 +194,10 @@ class PhaseConfig:
       to_explore: random-prefix exploratory warm starts per start state (``cacto_algo.multistart``); 0 solves
         the phase's warm start alone (why this default: docs/algorithm.md).
       to_explore_first: explore in the first (naive) TO phase too.
+      to_keep_capped: keep the solves that hit the iLQR cap (finite, below the cost bound) as targets instead of
+        dropping them: iLQR only accepts descent steps, so a capped solve is a feasible trajectory no costlier
+        than its warm start, and its backward pass is at the returned controls (why this default:
+        docs/algorithm.md).
       start_sampling: the start states after the first iteration: "uniform" or "biased" (the N' highest-variance
         of ``oversampling * N'`` feasible candidates by the std-critic; needs ``UpdateConfig.std_critic``).
       oversampling: candidates per kept start state of the biased sampling.
@@ -213,6 +217,7 @@ class PhaseConfig:
     to_warm_start_fallback: bool = False
     to_explore: int = 0
     to_explore_first: bool = True
+    to_keep_capped: bool = False
     start_sampling: str = "biased"
     oversampling: int = 10
     start_source: str = "distribution"
@@ -233,7 +238,7 @@ class PhaseConfig:
         if not schedule or min(schedule) < 1:
             raise ValueError(f"updates_schedule must be a non-empty tuple of positive ints, got {schedule}")
         object.__setattr__(self, "updates_schedule", schedule)
-        _check_bools(self, ("to_compaction", "to_warm_start_fallback", "to_explore_first"))
+        _check_bools(self, ("to_compaction", "to_warm_start_fallback", "to_explore_first", "to_keep_capped"))
 
     def problems_at(self, iteration: int) -> int:
         """The TO problems of iteration ``iteration`` (0-based): N, then N'."""
@@ -263,6 +268,9 @@ class UpdateConfig:
         outputs z (``losses.actor_loss``); 0 leaves it out (why this default: docs/algorithm.md).
       actor_tanh_gradient: how the actor loss differentiates the actor's tanh: "inward" (``losses.tanh_inward``)
         or "exact" (why this default: docs/algorithm.md).
+      actor_imitation_weight: w of the actor's imitation term w mean |mu(x) - a_TO|^2 on the TO solutions' own
+        actions (``losses.actor_loss``; the buffer then stores them); 0 leaves it out (the papers' actor; why
+        this default: docs/algorithm.md).
       target_rate: tau of the soft target-critic update, target <- target + tau (critic - target).
       std_critic: train the std-critic s(x) (a log-variance of the critic's TD error, Gaussian NLL) after each
         update phase, as many steps on fresh batches.
@@ -279,6 +287,7 @@ class UpdateConfig:
     critic_weight_decay: float = 1e-1
     actor_saturation_weight: float = 0.0
     actor_tanh_gradient: str = "inward"
+    actor_imitation_weight: float = 0.0
     target_rate: float = 1e-3
     std_critic: bool = True
     std_critic_lr: float = 1e-3
@@ -301,6 +310,7 @@ class UpdateConfig:
             "std_critic_weight_decay",
             "gradient_weight",
             "actor_saturation_weight",
+            "actor_imitation_weight",
         ):
             if not getattr(self, name) >= 0:
                 raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
@@ -321,15 +331,19 @@ class RunConfig:
         chunk past it (then evaluates and checkpoints). None: the update budget alone.
       eval_every: evaluate every this many iterations; the last iteration is always evaluated.
       keep_checkpoints: how many checkpoints the run directory keeps (the newest).
+      keep_best: at every evaluation also score the actor on the validation set (``cacto_algo.selection``) and
+        keep the best so far (``run_dir/best/``, ``TrainResult.best``): what ``cacto eval`` scores by default.
     """
 
     total_updates: int = 30_000
     max_minutes: float | None = None
     eval_every: int = 1
     keep_checkpoints: int = 2
+    keep_best: bool = True
 
     def __post_init__(self):
         _check_positive_ints(self, ("total_updates", "eval_every", "keep_checkpoints"))
+        _check_bools(self, ("keep_best",))
         if self.max_minutes is not None and not self.max_minutes > 0:
             raise ValueError(f"max_minutes must be > 0 (or None), got {self.max_minutes}")
 

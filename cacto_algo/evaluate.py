@@ -17,6 +17,13 @@ The scores themselves (pure numpy) live in ``cacto_algo.scores``, re-exported he
 The mean cost saturates early on the point masses (the constant and side pushes of ``reference_warm_starts``
 already reach G ~ 0.85-0.99), so R is the score that tells a good provider from a lucky one.
 
+The reference rows (``REFERENCE_ROWS``) are warm starts that need no learning: the fixed rows (naive, constant
+push, side push: ``reference_actions``) and, where the task's reference optimum holds them, the constant rows of
+the search's 32 held constant actions, "best constant" (the one with the lowest mean TO cost over the grid) and
+"best constant per point" (per point the lowest TO cost over them). The last one is an ORACLE (``ORACLE_ROWS``):
+it picks per point with knowledge of the TO results, so it is an upper bound of constant warm starts, not a
+provider, and never a row to beat (``PROVIDER_ROWS``).
+
 Usage in a training loop::
 
     reference = load_reference(task.id)                      # once
@@ -76,7 +83,9 @@ class EvalGrid:
         return int(self.skipped_points.shape[0])
 
 
-def hard_region_grid(task: Task, params: Params | None = None, seed: int = 0, atol: float = 1e-3) -> EvalGrid:
+def hard_region_grid(
+    task: Task, params: Params | None = None, seed: int = 0, atol: float = 1e-3, offset: float = 0.0
+) -> EvalGrid:
     """The Hard Region start states of a navigation task (``task.rest_state_at`` places each point).
 
     Args:
@@ -85,6 +94,8 @@ def hard_region_grid(task: Task, params: Params | None = None, seed: int = 0, at
       seed: the seed of the components the grid does not fix (the car's heading).
       atol: a state counts only if ``task.position`` is within this distance of its grid point (the
         manipulator's IK cannot reach every point).
+      offset: added to both coordinates of every point (0: the protocol's grid; the training loop's validation
+        set, ``cacto_algo.selection``, is the grid shifted by 0.5, which the evaluation never visits).
 
     Returns:
       An EvalGrid; x0s are the feasible points, in x-major order.
@@ -93,7 +104,7 @@ def hard_region_grid(task: Task, params: Params | None = None, seed: int = 0, at
         raise ValueError(f"{task.id} is not a navigation task: the Hard Region grid does not apply")
     params = task.default_params() if params is None else params
     xs, ys = np.meshgrid(np.asarray(HARD_REGION_X), np.asarray(HARD_REGION_Y), indexing="ij")
-    points = np.stack([xs.ravel(), ys.ravel()], axis=1)
+    points = np.stack([xs.ravel(), ys.ravel()], axis=1) + offset
     keys = jax.random.split(jax.random.PRNGKey(seed), points.shape[0])
     states = jax.vmap(lambda p, k: task.rest_state_at(p, k, params))(jnp.asarray(points), keys)
     placed = jax.vmap(lambda x: task.position(x, params))(states)
@@ -302,12 +313,25 @@ def warmstart_costs(
 
 # ---- the reference rows: warm starts that need no learning --------------------------------------------------
 
-#: The rows every provider is compared with (``reference_warm_starts``), in this order.
-REFERENCE_ROWS = ("naive", "constant push", "side push")
+#: The reference rows fixed by a rule (``reference_actions``): they apply to any grid, with no search.
+FIXED_ROWS = ("naive", "constant push", "side push")
+#: The reference rows picked from the reference search's held constant actions (16 directions x magnitudes 1, 0.5,
+#: ``cacto_algo.warm_start_families.constant_actions``; ``cacto_algo.reference.constant_rows``), solved at the rows'
+#: budget and stored in the reference optimum: present only where the task's entry holds them.
+#:   best constant            the one constant action whose TO cost, averaged over the grid, is lowest (a provider);
+#:   best constant per point  per point the lowest TO cost over the constants: an ORACLE (below).
+CONSTANT_ROWS = ("best constant", "best constant per point")
+#: The rows every provider is compared with (``reference_scores``), in this order (those a task has).
+REFERENCE_ROWS = FIXED_ROWS + CONSTANT_ROWS
+#: The reference rows that are no warm-start providers: they pick per point with knowledge of the TO results, so
+#: they are upper bounds (here: of constant warm starts), shown next to the rows but never a row to beat.
+ORACLE_ROWS = ("best constant per point",)
+#: The reference rows that are providers: a warm start a user could run without the results (rows to beat).
+PROVIDER_ROWS = tuple(name for name in REFERENCE_ROWS if name not in ORACLE_ROWS)
 
 
 def reference_actions(task: Task, points) -> dict[str, np.ndarray]:
-    """The reference rows as Gymnasium actions held for the whole episode, [K, T, m] each.
+    """The fixed reference rows (``FIXED_ROWS``) as Gymnasium actions held for the whole episode, [K, T, m] each.
 
       naive          a = 0 (physical zero controls for the symmetric bounds of the navigation tasks);
       constant push  a = (0, +1);
@@ -336,19 +360,71 @@ def reference_actions(task: Task, points) -> dict[str, np.ndarray]:
     }
 
 
-def reference_warm_starts(task: Task, grid: EvalGrid, params: Params | None = None) -> dict[str, jax.Array]:
-    """The reference rows' warm starts on a grid, as physical controls [K, T, m] (see :func:`reference_actions`).
+def reference_warm_starts(
+    task: Task,
+    grid: EvalGrid,
+    params: Params | None = None,
+    reference: ReferenceOptimum | None = None,
+    *,
+    rows: tuple[str, ...] | None = None,
+) -> dict[str, jax.Array]:
+    """The reference rows' warm starts on a grid, as physical controls [K, T, m].
 
-    "naive" is exactly zero controls (the ``us_init=None`` of ``solve_batch``).
+    The fixed rows follow :func:`reference_actions` ("naive" is exactly zero controls, the ``us_init=None`` of
+    ``solve_batch``); the constant rows (``CONSTANT_ROWS``) hold, at each grid point, the action the reference
+    optimum stores for that row and point (``ReferenceOptimum.held_actions``).
+
+    Args:
+      task: a navigation task with 2-D controls.
+      grid: the start states; a constant row needs each of its points among the reference's.
+      params: task params (default ``task.default_params()``).
+      reference: where the constant rows' actions come from (default ``load_reference(task.id)``, read only
+        when a constant row is wanted).
+      rows: the rows wanted, in ``REFERENCE_ROWS`` order; default every row the task has: the fixed rows, and
+        the constant rows the reference holds.
+
+    Raises:
+      ValueError: the task is not a navigation task or its controls are not 2-D; a named row is unknown or
+        its reference lacks it; a grid point is not in the reference (a constant row).
     """
     params = task.default_params() if params is None else params
+    fixed = reference_actions(task, grid.points)  # the task checks
+    unknown = set(rows or ()) - set(REFERENCE_ROWS)
+    if unknown:
+        raise ValueError(f"unknown reference rows {sorted(unknown)}; choose from {REFERENCE_ROWS}")
+    held = {}
+    if rows is None or set(rows) & set(CONSTANT_ROWS):
+        reference = load_reference(task.id) if reference is None else reference
+        held = {} if reference is None else _held_on_grid(reference, grid, rows, task.horizon)
+        missing = set(rows or ()) & set(CONSTANT_ROWS) - set(held)
+        if missing:
+            raise ValueError(f"the reference optimum of {task.id} has no {sorted(missing)} row: see reference.py")
+    actions = {**fixed, **held}
+    names = [name for name in REFERENCE_ROWS if name in actions and (rows is None or name in rows)]
     dtype = np.asarray(grid.x0s).dtype if np.issubdtype(np.asarray(grid.x0s).dtype, np.floating) else np.float32
     to_control = jax.jit(jax.vmap(jax.vmap(lambda a: functional.action_to_control(task, params, a))))
-    rows = {}
-    for name, actions in reference_actions(task, grid.points).items():
-        rows[name] = to_control(jnp.asarray(actions, dtype)).astype(dtype)
-    rows["naive"] = jnp.zeros_like(rows["naive"])
-    return rows
+    out = {}
+    for name in names:
+        out[name] = to_control(jnp.asarray(actions[name], dtype)).astype(dtype)
+    if "naive" in out:
+        out["naive"] = jnp.zeros_like(out["naive"])
+    return out
+
+
+def _held_on_grid(reference: ReferenceOptimum, grid: EvalGrid, rows, horizon: int) -> dict[str, np.ndarray]:
+    """The reference's held actions of the wanted constant rows at the grid's points, as [K, T, 2] actions."""
+    wanted = [name for name in CONSTANT_ROWS if name in reference.held_actions and (rows is None or name in rows)]
+    if not wanted:
+        return {}
+    index = {tuple(p): i for i, p in enumerate(np.asarray(reference.points, float).tolist())}
+    at = [index.get(tuple(p)) for p in np.asarray(grid.points, float).tolist()]
+    if any(i is None for i in at):
+        raise ValueError(f"grid points not in the reference optimum of {reference.task_id}: no constant rows there")
+    out = {}
+    for name in wanted:
+        a = np.asarray(reference.held_actions[name], np.float32)[np.asarray(at, int)]  # [K, 2]
+        out[name] = np.broadcast_to(a[:, None, :], (a.shape[0], horizon, 2)).copy()
+    return out
 
 
 # ---- the committed reference optimum ------------------------------------------------------------------------
@@ -362,6 +438,9 @@ def reference_path() -> Path:
 
 def load_reference(task_id: str, path: Path | str | None = None) -> ReferenceOptimum | None:
     """The reference optimum of a task, or None when the file or the task is absent.
+
+    An entry written before the constant rows (``CONSTANT_ROWS``) existed loads as it is: its reference simply has
+    no such rows (``rows`` and ``held_actions`` lack them), and nothing shows them.
 
     Args:
       task_id: a registered navigation task id.
@@ -385,6 +464,7 @@ def load_reference(task_id: str, path: Path | str | None = None) -> ReferenceOpt
         naive=np.asarray(entry["rows"]["naive"]["cost"], float),
         rows={name: np.asarray(row["cost"], float) for name, row in entry["rows"].items()},
         best_family=tuple(entry.get("best_family", ())),
+        held_actions=_held_actions(entry),
     )
     import cacto_envs
 
@@ -399,18 +479,33 @@ def load_reference(task_id: str, path: Path | str | None = None) -> ReferenceOpt
     return ref
 
 
+def _held_actions(entry: dict) -> dict[str, np.ndarray]:
+    """The held Gymnasium actions [K, 2] of the stored rows that record them ("actions" per point, or one
+    "action" for every point: the constant rows)."""
+    k = len(entry["points"])
+    out = {}
+    for name, row in entry["rows"].items():
+        if "actions" in row:
+            out[name] = np.asarray(row["actions"], np.float32).reshape(k, 2)
+        elif "action" in row:
+            out[name] = np.broadcast_to(np.asarray(row["action"], np.float32), (k, 2)).copy()
+    return out
+
+
 _ROW_SCORES: dict[str, dict[str, Scores]] = {}
 
 
 def reference_scores(task: Task, reference: ReferenceOptimum | None = None) -> dict[str, Scores]:
-    """The Scores of the reference rows (naive, constant push, side push).
+    """The Scores of the reference rows: ``REFERENCE_ROWS`` in that order, those the task has.
 
-    With a reference (given, or the committed one of ``load_reference``) their stored costs are scored, no
-    solve; with none the rows are solved on the grid (:func:`default_config`) and scored with R = G = NaN.
-    The rows do not change during training: the default case is computed once per task id.
+    With a reference (given, or the committed one of ``load_reference``) the stored costs of each row it holds
+    are scored, no solve: the fixed rows, and the constant rows where its entry has them ("best constant per
+    point" is an oracle, ``ORACLE_ROWS``); with none the fixed rows are solved on the grid (:func:`default_config`)
+    and scored with R = G = NaN (the constant rows need the search). The rows do not change during training: the
+    default case is computed once per task id.
     """
     if reference is not None:
-        return {name: score(reference.rows[name], reference) for name in REFERENCE_ROWS}
+        return {name: score(reference.rows[name], reference) for name in REFERENCE_ROWS if name in reference.rows}
     if task.id not in _ROW_SCORES:
         loaded = load_reference(task.id)
         if loaded is not None:
@@ -419,7 +514,7 @@ def reference_scores(task: Task, reference: ReferenceOptimum | None = None) -> d
             grid = hard_region_grid(task)
             rows = {
                 name: score(solve_from_warm_starts(task, grid.x0s, us), None)
-                for name, us in reference_warm_starts(task, grid).items()
+                for name, us in reference_warm_starts(task, grid, rows=FIXED_ROWS).items()
             }
         _ROW_SCORES[task.id] = rows
     return dict(_ROW_SCORES[task.id])

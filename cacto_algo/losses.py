@@ -15,6 +15,9 @@ Actor (model-based: the gradient flows through the task's own f and l, not throu
   mean over non-terminal samples of Q(x, mu(x)) = l(x, u) + V(f(x, u)),  u = action_to_control(mu(x)).
   The authors' code linearized this Q around the current action (fixed dV and df/du); here the exact Q is
   differentiated, which is the same to first order and needs no second copy of the dynamics' Jacobian.
+  With ``imitation_weight`` w > 0 (not in the papers; guided policy search's distillation), the actor also
+  regresses on the TO solutions' own actions a_TO (``Batch.action``):  + w mean |mu(x) - a_TO|^2, so it
+  reproduces the basin TO found from each start instead of only descending the critic's local gradient.
 Std-critic s(x) (CACTO-BIC; the critic's architecture, read as the log-variance of the critic's TD error):
   e = y - V(x) (no gradient into the critic or y),  Gaussian NLL  mean [ s(x) + e^2 exp(-s(x)) ],
   minimized pointwise by s(x) = log E[e^2 | x]: exp(s) estimates the critic's squared error at x.
@@ -142,6 +145,7 @@ def actor_loss(
     params: Params,
     saturation_weight: float = 0.0,
     tanh_gradient: str = "exact",
+    imitation_weight: float = 0.0,
 ):
     """The actor loss over the non-terminal samples of the batch, and its metrics.
 
@@ -150,9 +154,12 @@ def actor_loss(
     tanh' ~ 0 and keeps its action whatever the critic learns later. ``tanh_gradient`` "inward" differentiates
     the tanh by :func:`tanh_inward` instead (the loss's value is the same; only its gradient changes). The
     default here is the exact gradient; training passes ``CactoConfig.actor_tanh_gradient`` ("inward").
+    ``imitation_weight`` w adds w * mean_i sum_j (tanh(z_ij) - a_ij)^2 over the non-terminal samples, a the
+    batch's TO actions (``Batch.action``; needed when w > 0), differentiated through the exact tanh.
 
     Returns:
-      (loss, {"actor_loss": mean Q, "actor_saturated": the share of action components with |z| > SATURATION_Z}).
+      (loss, {"actor_loss": mean Q, "actor_saturated": the share of action components with |z| > SATURATION_Z,
+      and with a batch that holds actions "actor_imitation": mean_i sum_j (tanh(z_ij) - a_ij)^2}).
     """
     z = jax.vmap(lambda x: networks.actor_preactivation(net, actor_layers, normalizer, task.observation(x, params)))(
         batch.x
@@ -167,7 +174,15 @@ def actor_loss(
     if saturation_weight:
         loss = loss + saturation_weight * jnp.sum(weight * saturation_penalty(z)) / total
     saturated = jnp.sum(weight[:, None] * (jnp.abs(z) > SATURATION_Z)) / (total * z.shape[-1])
-    return loss, {"actor_loss": q_mean, "actor_saturated": saturated}
+    metrics = {"actor_loss": q_mean, "actor_saturated": saturated}
+    if imitation_weight and batch.action is None:
+        raise ValueError("imitation_weight > 0 needs a buffer with the TO actions (empty_buffer(..., action_dim=m))")
+    if batch.action is not None:
+        imitation = jnp.sum(weight * jnp.sum((jnp.tanh(z) - batch.action) ** 2, axis=-1)) / total
+        metrics["actor_imitation"] = imitation
+        if imitation_weight:
+            loss = loss + imitation_weight * imitation
+    return loss, metrics
 
 
 def gaussian_nll(log_variance: jax.Array, error: jax.Array) -> jax.Array:

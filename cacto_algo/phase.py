@@ -48,6 +48,9 @@ class Phase:
       ilqr: the iLQR settings of the solve (``ilqr.max_iter`` is the phase's budget).
       pick: the biased draw (``sampling.BiasedSample``: candidates, log-variances, selection), or None.
       actor_share: the share of the actor's warm starts kept (:func:`warm_starts`); None in a naive phase.
+      warm_stats: the actor's warm starts against the naive ones (:func:`warm_starts`): the share whose objective
+        is lower (``to_actor_beats_naive``) and the median objective of each (``to_actor_warm_cost``,
+        ``to_naive_warm_cost``); {} in a naive phase.
       explore: the exploration statistics of ``multistart.solve_explored`` ({} without exploration).
       start_source: where the candidate start states came from: "distribution" or "actor".
     """
@@ -62,6 +65,7 @@ class Phase:
     actor_share: float | None
     explore: dict
     start_source: str
+    warm_stats: dict = dataclasses.field(default_factory=dict)
 
     @property
     def solved(self) -> int:
@@ -87,6 +91,7 @@ class Phase:
             "to_capped_rate": float(np.mean(~np.asarray(sol.converged))),
             "to_mean_iterations": float(np.mean(np.asarray(sol.iterations))),
             "to_mean_cost": float(np.mean(np.asarray(sol.cost)[keep])) if keep.any() else None,
+            **self.warm_stats,
             **self.explore,
         }
         if self.pick is not None:
@@ -120,10 +125,10 @@ def to_phase(
     """
     key, k_starts = jax.random.split(key)
     x0s, pick = start_states(task, params, config, iteration, k_starts, log_variance, rollout)
-    warm, us_init, actor_share = "naive", None, None
+    warm, us_init, actor_share, warm_stats = "naive", None, None, {}
     if iteration > 0:
         warm = "actor"
-        us_init, actor_share = warm_starts(task, params, config, x0s, rollout(x0s))
+        us_init, actor_share, warm_stats = warm_starts(task, params, config, x0s, rollout(x0s))
     ilqr = ilqr_config(task, config, warm)
     sol, explore = solve(task, params, config, iteration, x0s, us_init, ilqr, k_starts)
     return Phase(
@@ -137,6 +142,7 @@ def to_phase(
         actor_share=actor_share,
         explore=explore,
         start_source=config.start_source if iteration > 0 else "distribution",
+        warm_stats=warm_stats,
     )
 
 
@@ -161,21 +167,28 @@ def solve(task: Task, params: Params, config: CactoConfig, iteration: int, x0s, 
     )
 
 
-def warm_starts(task: Task, params: Params, config: CactoConfig, x0s, actor_us) -> tuple[jax.Array, float]:
-    """The warm starts [N, T, m] of an actor-warm-started TO phase and the share of them that are the actor's.
+def warm_starts(task: Task, params: Params, config: CactoConfig, x0s, actor_us) -> tuple[jax.Array, float, dict]:
+    """The warm starts [N, T, m] of an actor-warm-started TO phase, the share of them that are the actor's, and
+    how the actor's compare with the naive ones (``Phase.warm_stats``).
 
     The actor's rollouts ``actor_us``, except (``config.to_warm_start_fallback``) where the naive warm start
     (``task.naive_controls``) has the lower objective or the actor's is not finite.
     """
     actor_us = jnp.asarray(actor_us)
-    if not config.to_warm_start_fallback:
-        return actor_us, 1.0
     x0s = jnp.asarray(x0s, actor_us.dtype)
     naive_us = jax.vmap(task.naive_controls, in_axes=(0, None))(x0s, params).astype(actor_us.dtype)
     objective = jax.vmap(lambda x0, us: functional.objective(task, params, x0, us))
-    j_actor, j_naive = objective(x0s, actor_us), objective(x0s, naive_us)
-    use_actor = jnp.isfinite(j_actor) & (j_actor <= j_naive)
-    return jnp.where(use_actor[:, None, None], actor_us, naive_us), float(jnp.mean(use_actor))
+    j_actor, j_naive = np.asarray(objective(x0s, actor_us)), np.asarray(objective(x0s, naive_us))
+    use_actor = np.isfinite(j_actor) & (j_actor <= j_naive)
+    finite = np.isfinite(j_actor)
+    stats = {
+        "to_actor_beats_naive": float(np.mean(use_actor)),
+        "to_actor_warm_cost": float(np.median(j_actor[finite])) if finite.any() else None,
+        "to_naive_warm_cost": float(np.median(j_naive)),
+    }
+    if not config.to_warm_start_fallback:
+        return actor_us, 1.0, stats
+    return jnp.where(jnp.asarray(use_actor)[:, None, None], actor_us, naive_us), float(np.mean(use_actor)), stats
 
 
 def start_states(
@@ -213,9 +226,12 @@ def start_states(
 
 def ilqr_config(task: Task, config: CactoConfig, warm: str) -> ILQRConfig:
     """The iLQR settings of a TO phase whose warm start is ``warm`` ("naive" or "actor"): the calibrated budget of
-    that warm start (``config.to_budget == "calibrated"``) or the naive one."""
+    that warm start (``config.to_budget == "calibrated"``) or the naive one; with ``config.to_keep_capped`` a
+    solve that hits the cap still succeeds (``require_convergence=False``)."""
     budget = warm if config.to_budget == "calibrated" else "naive"
-    return ILQRConfig.for_task(task.id, warm_start=budget, compact=config.to_compaction)
+    return ILQRConfig.for_task(
+        task.id, warm_start=budget, compact=config.to_compaction, require_convergence=not config.to_keep_capped
+    )
 
 
 __all__ = ["Phase", "Rollout", "LogVariance", "to_phase", "start_states", "warm_starts", "solve", "ilqr_config"]

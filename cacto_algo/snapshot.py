@@ -58,7 +58,12 @@ def write(run_dir: str | os.PathLike, out_dir: str | os.PathLike) -> Path:
     capacity, state_dim = state.buffer.capacity, state.buffer.data.x.shape[-1]
     emptied = training.TrainState(
         nets=state.nets,
-        buffer=replay.empty_buffer(capacity, state_dim, state.buffer.data.x.dtype),
+        buffer=replay.empty_buffer(
+            capacity,
+            state_dim,
+            state.buffer.data.x.dtype,
+            action_dim=None if state.buffer.data.action is None else state.buffer.data.action.shape[-1],
+        ),
         key=state.key,
     )
     out_dir.mkdir(parents=True, exist_ok=True)

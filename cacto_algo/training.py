@@ -38,7 +38,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cacto_algo import buffer as replay
-from cacto_algo import checkpoint, evaluate, networks, phase, run, sampling, update
+from cacto_algo import checkpoint, diagnostics, evaluate, networks, phase, run, sampling, selection, update
 from cacto_algo.config import CactoConfig
 from cacto_envs.task import Params, Task
 
@@ -64,6 +64,7 @@ class EvalSet:
     reference: evaluate.ReferenceOptimum | None
     rows: dict  # name -> evaluate.Scores of the reference rows (naive, and for navigation tasks the pushes)
     kind: str  # "hard region grid" or "sampled start states"
+    naive_costs: np.ndarray | None = None  # [K] the naive warm start's TO costs (for the policy's beats_naive)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -77,6 +78,8 @@ class TrainResult:
       metrics: one dict per iteration (also in ``run_dir/metrics.jsonl``).
       final_eval: the last evaluation row: {"policy": Scores-dict, "naive": ..., ...}.
       run_dir: where everything was written (None: nothing written).
+      best: the best policy on the validation set (``cacto_algo.selection``), or None (``keep_best`` off, or no
+        evaluation yet).
     """
 
     task_id: str
@@ -87,11 +90,20 @@ class TrainResult:
     metrics: list
     final_eval: dict
     run_dir: Path | None
+    best: selection.Best | None = None
 
-    def policy(self) -> jax.tree_util.Partial:
-        """The actor as a batched policy pytree (observations [B, obs_dim] -> actions in [-1, 1])."""
+    def policy(self, which: str = "last") -> jax.tree_util.Partial:
+        """An actor as a batched policy pytree (observations [B, obs_dim] -> actions in [-1, 1]).
+
+        Args:
+          which: "last" (the newest networks) or "best" (the best on the validation set; the newest when the run
+            has no best policy).
+        """
+        if which not in ("last", "best"):
+            raise ValueError(f"which must be 'last' or 'best', got {which!r}")
         nets = self.state.nets
-        return networks.make_policy(self.config.network, nets.actor, nets.normalizer)
+        actor = self.best.actor if which == "best" and self.best is not None else nets.actor
+        return networks.make_policy(self.config.network, actor, nets.normalizer)
 
 
 def _resolve_task(task_or_id) -> Task:
@@ -107,7 +119,9 @@ def init_state(task: Task, params: Params, config: CactoConfig, seed: int) -> Tr
     key = jax.random.PRNGKey(seed)
     key, k_nets = jax.random.split(key)
     nets = update.init_networks(k_nets, config.update, task, params)
-    return TrainState(nets=nets, buffer=replay.empty_buffer(config.buffer_size, task.state_dim), key=key)
+    action_dim = task.control_dim if config.actor_imitation_weight > 0 else None
+    buffer = replay.empty_buffer(config.buffer_size, task.state_dim, action_dim=action_dim)
+    return TrainState(nets=nets, buffer=buffer, key=key)
 
 
 def evaluation_set(task: Task, params: Params) -> EvalSet:
@@ -115,11 +129,14 @@ def evaluation_set(task: Task, params: Params) -> EvalSet:
     if getattr(task, "navigation", False) and hasattr(task, "rest_state_at") and task.control_dim == 2:
         grid = evaluate.hard_region_grid(task, params)
         reference = evaluate.load_reference(task.id)
-        return EvalSet(grid.x0s, reference, evaluate.reference_scores(task, reference), "hard region grid")
+        rows = evaluate.reference_scores(task, reference)
+        naive_costs = None if reference is None else np.asarray(reference.naive)
+        return EvalSet(grid.x0s, reference, rows, "hard region grid", naive_costs)
     keys = jax.random.split(jax.random.PRNGKey(0), GENERIC_EVAL_STATES)
     x0s = np.asarray(jax.vmap(lambda k: task.sample_initial_state(k, params))(keys))
-    naive = evaluate.score(evaluate.solve_from_warm_starts(task, x0s, None, params), None)
-    return EvalSet(x0s, None, {"naive": naive}, "sampled start states")
+    naive_result = evaluate.solve_from_warm_starts(task, x0s, None, params)
+    naive = evaluate.score(naive_result, None)
+    return EvalSet(x0s, None, {"naive": naive}, "sampled start states", np.asarray(naive_result.cost))
 
 
 def evaluate_policy(
@@ -139,6 +156,9 @@ def evaluate_actor(
     result = evaluate.warmstart_costs(task, policy, evalset.x0s, params, config=ilqr)
     row = dataclasses.asdict(evaluate.score(result, evalset.reference))
     row["policy_alone_cost"] = float(np.mean(result.warm_start_cost))
+    if evalset.naive_costs is not None:  # the share of start states where the warm start beats the naive one
+        margin = np.maximum(evaluate.BASIN_RTOL * np.abs(evalset.naive_costs), evaluate.BASIN_ATOL)
+        row["beats_naive"] = float(np.mean(np.asarray(result.cost) < evalset.naive_costs - margin))
     row["seconds"] = result.seconds
     rows = {"policy": row, **{name: dataclasses.asdict(s) for name, s in evalset.rows.items()}}
     return rows, result
@@ -225,6 +245,8 @@ def train(
         rd.start({"task": task.id, "seed": seed, "config": config.to_dict()}, metrics)
 
     evalset = evaluation_set(task, params)
+    val_x0s = selection.validation_set(task, params) if config.keep_best else None
+    best = selection.load_best(rd.path, state.nets.actor) if rd is not None and config.keep_best else None
     final_eval = metrics[-1]["eval"] if metrics and "eval" in metrics[-1] else {}
     clock = run.Clock(prog.wall_seconds)
     bar = run.progress_bar(config.total_updates, prog.updates, progress)
@@ -237,6 +259,7 @@ def train(
             sol, keep, pick = ph.solution, ph.keep, ph.pick
             if pick is not None and rd is not None:
                 _plot_selection(task, params, config, state.nets, pick, i, rd.path)
+            held_out = diagnostics.fresh_solutions(task, params, config.network, state.nets, sol, keep)
             buf = replay.add_solutions(
                 state.buffer, task, params, sol.xs, sol.us, sol.value_grad, jnp.asarray(keep), n=config.td_n
             )
@@ -290,7 +313,7 @@ def train(
                 i,
                 prog,
                 ph,
-                extra={"to_actor_warm_start_share": ph.actor_share},
+                extra={"to_actor_warm_start_share": ph.actor_share, **held_out},
                 seconds={"to_seconds": t_to, "update_seconds": t_upd, "std_seconds": t_std},
                 buffer_size=int(state.buffer.size),
                 means={k: v / max(done_steps, 1) for k, v in sums.items()},
@@ -299,6 +322,8 @@ def train(
                 final_eval, _ = evaluate_policy(task, params, config, state.nets, evalset)
                 row["eval"] = final_eval
                 pol = final_eval["policy"]
+                if config.keep_best:
+                    best = _select(task, params, config, state.nets, val_x0s, best, i, prog.updates, rd, row)
                 bar.set_postfix(
                     it=i,
                     to_ok=f"{keep.mean():.0%}",
@@ -332,7 +357,23 @@ def train(
         metrics=metrics,
         final_eval=final_eval,
         run_dir=None if rd is None else rd.path,
+        best=best,
     )
+
+
+def _select(task, params, config, nets, val_x0s, best, iteration, updates, rd, row):
+    """Score the actor on the validation set, keep it (and write it to ``run_dir/best``) if it is the best so far;
+    record both in the metrics row. Returns the best policy."""
+    policy = networks.make_policy(config.network, nets.actor, nets.normalizer)
+    cost = selection.validation_cost(task, params, policy, val_x0s, compact=config.to_compaction)
+    if selection.improves(best, cost):
+        actor = jax.tree_util.tree_map(jnp.copy, nets.actor)  # the update scan donates (deletes) the networks
+        best = selection.Best(actor=actor, iteration=iteration + 1, updates=updates, validation_cost=cost)
+        if rd is not None:
+            selection.save_best(rd.path, best)
+    row["validation_cost"] = cost
+    row["best_iteration"] = None if best is None else best.iteration
+    return best
 
 
 def load_run(run_dir: str | os.PathLike) -> TrainResult:
@@ -352,6 +393,7 @@ def load_run(run_dir: str | os.PathLike) -> TrainResult:
     state, prog, _, _ = checkpoint.load_latest(rd.checkpoints, template)
     metrics = rd.read_metrics(prog.iteration)
     final_eval = next((r["eval"] for r in reversed(metrics) if "eval" in r), {})
+    best = selection.load_best(rd.path, state.nets.actor)
     return TrainResult(
         task_id=task.id,
         seed=saved["seed"],
@@ -361,6 +403,7 @@ def load_run(run_dir: str | os.PathLike) -> TrainResult:
         metrics=metrics,
         final_eval=final_eval,
         run_dir=rd.path,
+        best=best,
     )
 
 

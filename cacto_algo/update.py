@@ -108,6 +108,7 @@ def gradient_step(
         params=params,
         saturation_weight=config.actor_saturation_weight,
         tanh_gradient=config.actor_tanh_gradient,
+        imitation_weight=config.actor_imitation_weight,
     )
     (_, a_metrics), a_grads = jax.value_and_grad(actor_fn, has_aux=True)(nets.actor, critic, nets.normalizer, batch)
     a_updates, actor_opt = tx_actor.update(a_grads, nets.actor_opt, nets.actor)

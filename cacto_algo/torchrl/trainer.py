@@ -93,7 +93,15 @@ class TorchRLTrainResult:
 
 
 def build(task_id: str, config: CactoConfig, seed: int, device: str = "cpu") -> TorchRLComponents:
-    """Fresh components of a run (see the module docstring for how they fit together)."""
+    """Fresh components of a run (see the module docstring for how they fit together).
+
+    Raises:
+      NotImplementedError: ``config.actor_imitation_weight`` > 0 (the imitation term is the JAX loop's only).
+    """
+    if config.actor_imitation_weight > 0:
+        raise NotImplementedError(
+            "actor_imitation_weight > 0 is implemented in the JAX loop (cacto_algo.train) only; set it to 0 here"
+        )
     tt = TorchTask(task_id)
     task, params = tt.task, tt.params
     generator = torch.Generator().manual_seed(seed)

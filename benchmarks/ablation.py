@@ -1,0 +1,184 @@
+"""Ablations of the CACTO-BIC options: named variants of a task's defaults, over seeds, on one core each.
+
+    python -m benchmarks.ablation --task CactoDubinsCar-v0 --variants defaults guided guided-no-imitation \
+        --seeds 0 1 2 --minutes 15 [--cores 1]
+
+Each cell (task, variant, seed, minutes) is one ``cacto_algo.train`` run in a fresh subprocess (``benchmarks.cells``)
+of ``CactoConfig.for_task(task, **VARIANTS[variant])`` with a wall-time budget, evaluated after every iteration;
+a finished cell is stored in ``out/ablation/cells/`` and never run again. Per cell it keeps the evaluation curve
+(``cells.eval_curve``), the held-out diagnostics of every iteration (``cacto_algo.diagnostics``, the phase's
+capped / dropped solves and the share of actor warm starts that beat the naive one), and the final scores of both
+the newest actor and the best one on the validation set (``cacto_algo.selection``). Writes
+benchmarks/results/ablation_<task>_cpu.json with every cell and per variant the median and range of the final
+scores over seeds, next to the task's no-learning rows.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from benchmarks import cells
+
+RESULTS = Path(__file__).parent / "results"
+CELLS = Path("out/ablation/cells")
+
+#: The "guided" options together (docs/algorithm.md, "Guided updates"): imitation of the TO solutions, capped
+#: solves kept, the naive fallback, exploratory warm starts, Monte-Carlo targets, small batches and short phases.
+GUIDED = {
+    "actor_imitation_weight": 10.0,
+    "to_keep_capped": True,
+    "to_warm_start_fallback": True,
+    "to_explore": 4,
+    "td_n": 1_000_000,
+    "batch_size": 512,
+    "updates_schedule": (1000, 2000),
+}
+#: Named variants: flat CactoConfig overrides of the task's defaults ("td_n" 1e6 means n >= T for any task).
+VARIANTS: dict[str, dict] = {
+    "defaults": {},
+    "guided": GUIDED,
+    # single options on top of the task's defaults
+    "imitation": {"actor_imitation_weight": 10.0},
+    "imitation-1": {"actor_imitation_weight": 1.0},
+    "keep-capped": {"to_keep_capped": True},
+    "no-best": {"keep_best": False},
+    "guided-no-explore-first": {**GUIDED, "to_explore_first": False},
+    **{
+        f"guided-no-{k}": {kk: vv for kk, vv in GUIDED.items() if kk != v}
+        for k, v in {
+            "imitation": "actor_imitation_weight",
+            "capped": "to_keep_capped",
+            "fallback": "to_warm_start_fallback",
+            "explore": "to_explore",
+            "mc": "td_n",
+            "small-batch": "batch_size",
+            "short-phases": "updates_schedule",
+        }.items()
+    },
+}
+
+DIAGNOSTICS = (
+    "to_success_rate",
+    "to_capped_rate",
+    "to_actor_beats_naive",
+    "to_actor_warm_cost",
+    "to_naive_warm_cost",
+    "to_explore_improved",
+    "critic_fresh_rel",
+    "critic_fresh_rmse_x0",
+    "actor_fresh_gap",
+    "actor_imitation",
+    "validation_cost",
+    "best_iteration",
+)
+
+
+def _cell_path(task_id: str, variant: str, seed: int, minutes: float) -> Path:
+    return CELLS / f"{task_id}-{variant}-s{seed}-{minutes:g}min.json"
+
+
+def run_cell(task_id: str, variant: str, seed: int, minutes: float) -> dict:
+    """One training run of a variant, with its curve, diagnostics and final scores (newest and best actor)."""
+    from cacto_algo import training
+    from cacto_algo.config import CactoConfig
+    from cacto_algo.provenance import provenance
+
+    overrides = dict(VARIANTS[variant])
+    if "td_n" in overrides:
+        import cacto_envs
+
+        overrides["td_n"] = min(overrides["td_n"], cacto_envs.make_task(task_id).horizon)
+    config = CactoConfig.for_task(task_id, max_minutes=minutes, **overrides)
+    run_dir = Path("out/ablation/runs") / f"{task_id}-{variant}-s{seed}-{minutes:g}min"
+    result = training.train(task_id, config, seed=seed, run_dir=run_dir, progress=False)
+    task = training._resolve_task(task_id)
+    params = task.default_params()
+    evalset = training.evaluation_set(task, params)
+    best = None
+    if result.best is not None:
+        rows, _ = training.evaluate_actor(task, params, config, result.policy("best"), evalset)
+        best = {"iteration": result.best.iteration, "validation_cost": result.best.validation_cost, **rows["policy"]}
+    curve = cells.eval_curve(result.metrics)
+    diag = [{"iteration": m["iteration"], **{k: m.get(k) for k in DIAGNOSTICS}} for m in result.metrics]
+    rows = {k: v for k, v in result.final_eval.items() if k != "policy"}
+    return {
+        "task": task_id,
+        "variant": variant,
+        "seed": seed,
+        "minutes": minutes,
+        "overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()},
+        "curve": curve,
+        "diagnostics": diag,
+        "final": curve[-1] if curve else None,
+        "best": best,
+        "rows": {k: {s: v.get(s) for s in ("mean_cost", "best_basin_rate", "gap_closed")} for k, v in rows.items()},
+        "updates": result.progress.updates,
+        "iterations": result.progress.iteration,
+        "provenance": provenance(),
+    }
+
+
+def summary(cells_done: list[dict]) -> dict:
+    """Per variant: the median, min and max over seeds of the final and the best actor's R, G and mean cost."""
+    out = {}
+    for variant in dict.fromkeys(c["variant"] for c in cells_done):
+        group = [c for c in cells_done if c["variant"] == variant]
+        row = {"seeds": [c["seed"] for c in group]}
+        for which in ("final", "best"):
+            for score in ("best_basin_rate", "gap_closed", "mean_cost"):
+                vals = [c[which][score] for c in group if c.get(which)]
+                if vals:
+                    row[f"{which}_{score}"] = {"median": float(np.median(vals)), "min": min(vals), "max": max(vals)}
+        out[variant] = row
+    return out
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--task", default="CactoDubinsCar-v0")
+    parser.add_argument("--variants", nargs="+", default=["defaults", "guided"], choices=sorted(VARIANTS))
+    parser.add_argument("--seeds", nargs="+", type=int, default=[0])
+    parser.add_argument("--minutes", type=float, default=15.0)
+    parser.add_argument("--cores", type=int, nargs="+", default=None, help="pin each cell to these cores")
+    parser.add_argument("--cell", nargs=3, metavar=("TASK", "VARIANT", "SEED"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.cell:  # the subprocess of one cell
+        task_id, variant, seed = args.cell[0], args.cell[1], int(args.cell[2])
+        cells.write_json(
+            _cell_path(task_id, variant, seed, args.minutes), run_cell(task_id, variant, seed, args.minutes)
+        )
+        return 0
+    done = []
+    for seed in args.seeds:
+        for variant in args.variants:
+            path = _cell_path(args.task, variant, seed, args.minutes)
+            argv_cell = ["--cell", args.task, variant, str(seed), "--minutes", str(args.minutes)]
+            cell = cells.run_isolated(path, "benchmarks.ablation", argv_cell, tuple(args.cores) if args.cores else None)
+            f, b = cell["final"] or {}, cell["best"] or {}
+            print(
+                f"{variant} s{seed}: final R {f.get('best_basin_rate')} G {f.get('gap_closed')}; best (it "
+                f"{b.get('iteration')}) R {b.get('best_basin_rate')} G {b.get('gap_closed')}",
+                file=sys.stderr,
+            )
+            # every stored cell of this task and budget (parallel invocations on other cores add theirs)
+            done = [json.loads(p.read_text()) for p in sorted(CELLS.glob(f"{args.task}-*-{args.minutes:g}min.json"))]
+            out = {
+                "benchmark": "ablation",
+                "task": args.task,
+                "minutes": args.minutes,
+                "summary": summary(done),
+                "rows": done[0]["rows"],
+                "cells": done,
+            }
+            cells.write_json(RESULTS / f"ablation_{args.task}_cpu.json", out)
+    print(json.dumps(summary(done), indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
