@@ -135,6 +135,28 @@ def _he_bound(fan_in: int) -> float:
     return math.sqrt(6.0 / fan_in)
 
 
+#: Layers with at most this many outputs are computed one output column at a time by :func:`linear`; 0 turns
+#: that off (every layer one matmul: the straightforward formulation that tests/test_networks.py and
+#: ``benchmarks/train_speed.py --phases`` compare against). Read when a function is traced.
+NARROW_OUTPUT = 4
+
+
+def linear(h: jax.Array, layer: dict) -> jax.Array:
+    """h @ w + b for h [..., fan_in]; a layer with at most :data:`NARROW_OUTPUT` outputs (the actor's m controls,
+    the critic's one value) as one matrix-vector product per output column: the same sums, so the same values
+    and gradients up to float32 rounding.
+
+    Why: XLA:CPU runs a matmul with 2-4 output columns far below its speed in the two products its gradient
+    needs over a batch, the weight gradient h^T g ([256, B] x [B, 2]) and the input gradient g w^T
+    ([B, 2] x [2, 256]): 2.2 ms for the actor's output layer at batch 2048, 0.5 ms as matrix-vector products,
+    about 1.5 ms of an actor step of ~17 ms (docs/algorithm.md, "Update speed").
+    """
+    w, b = layer["w"], layer["b"]
+    if w.shape[-1] > NARROW_OUTPUT:
+        return h @ w + b
+    return jnp.stack([h @ w[:, j] for j in range(w.shape[-1])], axis=-1) + b
+
+
 # ---- critic ----------------------------------------------------------------------------------------------
 
 
@@ -165,7 +187,7 @@ def critic_apply(config: NetworkConfig, layers: Layers, normalizer: InputNormali
     h = normalizer(obs)
     for layer in layers[:-1]:
         h = act(h @ layer["w"] + layer["b"])
-    return (h @ layers[-1]["w"] + layers[-1]["b"])[0]
+    return linear(h, layers[-1])[0]
 
 
 def state_value(
@@ -195,7 +217,7 @@ def actor_preactivation(
     h = normalizer(obs)
     for layer in layers[:-1]:
         h = jax.nn.leaky_relu(h @ layer["w"] + layer["b"], negative_slope=config.actor_leaky_slope)
-    return h @ layers[-1]["w"] + layers[-1]["b"]
+    return linear(h, layers[-1])
 
 
 def actor_apply(config: NetworkConfig, layers: Layers, normalizer: InputNormalizer, obs: jax.Array) -> jax.Array:
@@ -225,6 +247,8 @@ def make_policy(config: NetworkConfig, layers: Layers, normalizer: InputNormaliz
 
 __all__ = [
     "InputNormalizer",
+    "NARROW_OUTPUT",
+    "linear",
     "sine",
     "cosine",
     "input_normalizer",

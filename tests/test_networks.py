@@ -149,6 +149,90 @@ def test_actor_output_layer_starts_small():
         assert np.all(np.abs(np.asarray(layer["w"])) <= math.sqrt(6.0 / fan_in) * (1 + 1e-6))
 
 
+# ---- the narrow output layer (networks.linear) against the plain matmul ------------------------------------
+
+
+def _max_rel(a, b):
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    return float(np.max(np.abs(a - b)) / max(np.max(np.abs(b)), 1e-30))
+
+
+@pytest.mark.parametrize("fan_out", [1, 2, 3, 4, 5])
+def test_linear_is_the_matmul_in_value_and_gradients(fan_out):
+    rng = np.random.default_rng(fan_out)
+    layer = {"w": jnp.asarray(rng.normal(size=(6, fan_out)), jnp.float32), "b": jnp.asarray(rng.normal(size=fan_out))}
+    for h in (jnp.asarray(rng.normal(size=6), jnp.float32), jnp.asarray(rng.normal(size=(9, 6)), jnp.float32)):
+        out, vjp = jax.vjp(networks.linear, h, layer)
+        out_ref, vjp_ref = jax.vjp(lambda h, la: h @ la["w"] + la["b"], h, layer)
+        assert out.shape == out_ref.shape == (*h.shape[:-1], fan_out)
+        np.testing.assert_allclose(np.asarray(out), np.asarray(out_ref), rtol=1e-6, atol=1e-6)
+        g = jnp.asarray(rng.normal(size=out.shape), jnp.float32)
+        for got, want in zip(jax.tree_util.tree_leaves(vjp(g)), jax.tree_util.tree_leaves(vjp_ref(g))):
+            np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-6, atol=1e-6)
+
+
+def test_the_losses_with_the_column_output_layer_match_the_plain_matmul(monkeypatch):
+    """The Sobolev critic loss and the actor loss (the std-critic's is the critic's forward pass) and their weight
+    gradients on a Dubins-car batch: the default (narrow output layers by columns, the critic's 1 and the
+    actor's 2) against NARROW_OUTPUT = 0 (every layer one matmul)."""
+    from cacto_algo import losses
+    from cacto_algo.buffer import Batch
+
+    task = cacto_envs.make_task("CactoDubinsCar-v0")
+    params = task.default_params()
+    net = NetworkConfig(critic_widths=(16, 32), actor_widths=(32,))
+    rng = np.random.default_rng(7)
+
+    def layers(sizes, scale):  # random weights of the networks' shapes (numpy: no op-by-op compiles)
+        return [
+            {"w": jnp.asarray(rng.uniform(-1, 1, (i, o)) * scale / np.sqrt(i), jnp.float32), "b": jnp.zeros(o) + 0.1}
+            for i, o in zip(sizes[:-1], sizes[1:])
+        ]
+
+    obs_dim, m = task.observation_dim, task.control_dim
+    critic, target = (layers([obs_dim, *net.critic_widths, 1], 2.0) for _ in range(2))
+    actor = layers([obs_dim, *net.actor_widths, m], 1.5)
+    normalizer = _normalizer(obs_dim)
+    x = rng.uniform(-1.0, 1.0, size=(64, task.state_dim)) * [1.5, 1.5, 3.0, 1.0, 1.0, 5.0] + [0, 0, 0, 0, 0, 5]
+    batch = Batch(
+        x=jnp.asarray(x, jnp.float32),
+        cost_to_go=jnp.asarray(rng.normal(size=64) * 10.0, jnp.float32),
+        x_boot=jnp.asarray(np.roll(x, 1, axis=0), jnp.float32),
+        done=jnp.asarray(rng.uniform(size=64) < 0.3),
+        value_grad=jnp.asarray(rng.normal(size=x.shape), jnp.float32),
+        terminal=jnp.asarray(np.arange(64) % 9 == 0),
+    )
+    kw = dict(net=net, task=task, params=params)
+    pieces = {
+        "critic": (
+            lambda c: losses.critic_loss(c, target, normalizer, batch, sobolev=True, gradient_weight=7.0, **kw),
+            critic,
+        ),
+        "actor": (lambda a: losses.actor_loss(a, critic, normalizer, batch, tanh_gradient="inward", **kw), actor),
+    }
+
+    # NARROW_OUTPUT is read when a function is traced, and JAX caches traces by function: a new one each time
+    def evaluate():
+        return {k: jax.jit(jax.value_and_grad(lambda p, f=f: f(p), has_aux=True))(p) for k, (f, p) in pieces.items()}
+
+    def matmuls():  # in the actor loss: the actor's output layer is one matmul, or two matrix-vector products
+        return str(jax.make_jaxpr(lambda a: pieces["actor"][0](a))(actor)).count("dot_general")
+
+    columns, matmuls_columns = evaluate(), matmuls()
+    monkeypatch.setattr(networks, "NARROW_OUTPUT", 0)
+    plain, matmuls_plain = evaluate(), matmuls()
+    assert matmuls_columns == matmuls_plain + 1  # the two formulations really were traced
+    for name in pieces:
+        (loss, metrics), grads = columns[name]
+        (loss_ref, metrics_ref), grads_ref = plain[name]
+        assert _max_rel(loss, loss_ref) < 1e-6, name
+        for m in metrics_ref:
+            assert _max_rel(metrics[m], metrics_ref[m]) < 1e-5, (name, m)
+        for got, want in zip(jax.tree_util.tree_leaves(grads), jax.tree_util.tree_leaves(grads_ref)):
+            assert _max_rel(got, want) < 1e-5, name
+        assert max(float(jnp.max(jnp.abs(g))) for g in jax.tree_util.tree_leaves(grads)) > 1e-6  # not trivially 0
+
+
 # ---- the input scale ---------------------------------------------------------------------------------------
 
 
