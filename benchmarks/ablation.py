@@ -46,6 +46,8 @@ VARIANTS: dict[str, dict] = {
     "imitation": {"actor_imitation_weight": 10.0},
     "imitation-1": {"actor_imitation_weight": 1.0},
     "keep-capped": {"to_keep_capped": True},
+    "batch-512": {"batch_size": 512},
+    "imitation-batch-512": {"actor_imitation_weight": 10.0, "batch_size": 512},
     "no-best": {"keep_best": False},
     "guided-no-explore-first": {**GUIDED, "to_explore_first": False},
     **{

@@ -2,7 +2,8 @@
 
 ``TASK_DEFAULTS`` holds the numbers of the authors' JAX code: TO problems per iteration N, total updates, TD n,
 batch, replay size, weight decays, with a few departures (why each row is what it is: docs/algorithm.md, "The
-per-task table"). ``GENERIC`` is what a task missing from the table (a third party's) gets.
+per-task table"). A task missing from the table (a third party's) gets :func:`derived_defaults`, a row derived from
+its dimensions and horizon by the rules the table's measurements support; ``GENERIC`` only where those are unknown.
 ``ALGORITHM_PRESETS`` is what distinguishes CACTO, CACTO-SL and CACTO-BIC. ``CactoConfig.for_task`` merges
 preset, task row and user overrides, in that order.
 """
@@ -59,8 +60,46 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
     "CactoToy1D-v0": TaskDefaults(100, 5_000, 25, 512, 2**15),
 }
 
-#: A task missing from the table (a third party's): a mid-sized run.
+#: A task missing from the table whose dimensions are unknown (an id that is not registered): a mid-sized run.
 GENERIC = TaskDefaults(200, 20_000, 25, 1024, 2**16)
+
+
+def derived_defaults(state_dim: int, control_dim: int, horizon: int) -> TaskDefaults:
+    """The row of a task missing from the table, from its dimensions n, m and horizon T (docs/algorithm.md,
+    "Defaults for a task without a row"):
+
+      to_problems N   50 (n + m), clipped to [100, 1000]: about the table's N per state-and-control dimension
+                      (single integrator 200 for n + m = 5, point mass 300 for 7, car 500 for 8: 40-62 each);
+      td_n            T: Monte-Carlo targets (the point mass's measurement: TD(n < T) bootstraps through a
+                      target critic that trails for the first ~1000 updates and biases short runs toward 0);
+      batch_size      2048 (the navigation rows');
+      buffer_size     the power of two >= N (T + 1), in [2^15, 2^18]: the first phase's samples fit;
+      total_updates   100 N (single integrator 25 000 for N = 200, point mass 30 000 for N = 300): with a
+                      time budget (``max_minutes``) the time is the budget, this only its ceiling.
+    """
+    for name, v in (("state_dim", state_dim), ("control_dim", control_dim), ("horizon", horizon)):
+        if not isinstance(v, int) or isinstance(v, bool) or v < 1:
+            raise ValueError(f"{name} must be a positive int, got {v!r}")
+    n = int(min(1000, max(100, 50 * (state_dim + control_dim))))
+    samples = n * (horizon + 1)
+    buffer = int(min(2**18, max(2**15, 1 << (samples - 1).bit_length())))
+    return TaskDefaults(n, 100 * n, horizon, 2048, buffer)
+
+
+def task_defaults(task_id: str, task=None) -> TaskDefaults:
+    """The row of ``task_id``: the table's, else :func:`derived_defaults` of ``task`` (or of the registered task of
+    that id), else ``GENERIC`` (an id that is not registered)."""
+    if task_id in TASK_DEFAULTS:
+        return TASK_DEFAULTS[task_id]
+    if task is None:
+        import cacto_envs
+
+        try:
+            task = cacto_envs.make_task(task_id)
+        except Exception:  # not registered: nothing to derive from
+            return GENERIC
+    return derived_defaults(int(task.state_dim), int(task.control_dim), int(task.horizon))
+
 
 #: N every iteration, uniform start states, no std-critic: what CACTO and CACTO-SL share.
 _FULL_BATCHES = {"reduced_fraction": 1.0, "start_sampling": "uniform", "std_critic": False}

@@ -441,11 +441,12 @@ class CactoConfig:
         return out
 
     @classmethod
-    def for_task(cls, task_id: str, algo: str = DEFAULT_ALGO, **overrides) -> CactoConfig:
+    def for_task(cls, task_id: str, algo: str = DEFAULT_ALGO, *, task=None, **overrides) -> CactoConfig:
         """The configuration ``algo`` with the per-task defaults (``cacto_algo.algo_defaults``) for ``task_id``.
 
         Args:
-          task_id: a task id; one missing from the table gets ``algo_defaults.GENERIC``.
+          task_id: a task id; one missing from the table gets ``algo_defaults.derived_defaults`` of its task
+            (``task``, or the registered task of that id), or ``algo_defaults.GENERIC`` if it is not registered.
           algo: "cacto", "cacto-sl" or "cacto-bic" (the default).
           **overrides: any flat field (:meth:`replace`); ``network`` may also be a dict of NetworkConfig fields,
             merged with the preset's.
@@ -458,7 +459,7 @@ class CactoConfig:
         if algo not in ALGORITHMS:
             raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGORITHMS)}")
         fields = dict(algo_defaults.ALGORITHM_PRESETS[algo])
-        fields.update(dataclasses.asdict(algo_defaults.TASK_DEFAULTS.get(task_id, algo_defaults.GENERIC)))
+        fields.update(dataclasses.asdict(algo_defaults.task_defaults(task_id, task)))
         network = dict(fields.pop("network", {}))
         if isinstance(overrides.get("network"), dict):
             network.update(overrides.pop("network"))

@@ -5,7 +5,7 @@ beside its newest networks, the actor that did best so far on its validation set
   validation set    navigation tasks with a Hard Region grid: the grid shifted by half a cell in x and y
                     (``evaluate.hard_region_grid(offset=0.5)``, every second x column, the car's headings from
                     seed 1), none of whose points is an evaluation point; other tasks: ``VALIDATION_STATES``
-                    start states drawn with seed 1 (the evaluation's are drawn with seed 0);
+                    start states drawn with seed 1, as many as the evaluation's (drawn with seed 0);
   validation cost   the mean TO cost from the actor's warm starts on it, with the evaluation's iLQR settings
                     (``evaluate.default_config``): what a user of the warm start pays, no reference needed;
   best policy       the actor of the evaluated iteration with the lowest validation cost so far (ties: the
@@ -32,13 +32,14 @@ VALIDATION_STATES = 64
 BEST_DIR = "best"
 
 
-def validation_set(task: Task, params: Params) -> np.ndarray:
-    """The validation start states [K, n] of a task (see the module docstring)."""
+def validation_set(task: Task, params: Params, count: int = VALIDATION_STATES) -> np.ndarray:
+    """The validation start states [K, n] of a task (see the module docstring); ``count``: how many a task without
+    a grid draws."""
     if getattr(task, "navigation", False) and hasattr(task, "rest_state_at") and task.control_dim == 2:
         grid = evaluate.hard_region_grid(task, params, seed=1, offset=0.5)
         columns = np.round(grid.points[:, 0] - 0.5).astype(int) % 2 == 0
         return np.asarray(grid.x0s[columns])
-    keys = jax.random.split(jax.random.PRNGKey(1), VALIDATION_STATES)
+    keys = jax.random.split(jax.random.PRNGKey(1), count)
     return np.asarray(jax.vmap(lambda k: task.sample_initial_state(k, params))(keys))
 
 

@@ -232,7 +232,7 @@ def train(
     """
     task = _resolve_task(task_or_id)
     params = task.default_params() if params is None else params
-    config = CactoConfig.for_task(task.id) if config is None else config
+    config = CactoConfig.for_task(task.id, task=task) if config is None else config
     seed = run.check_seed(seed)
     rd = run.open_run(run_dir, task.id, seed, config, resume)
     state = init_state(task, params, config, seed)
@@ -245,7 +245,7 @@ def train(
         rd.start({"task": task.id, "seed": seed, "config": config.to_dict()}, metrics)
 
     evalset = evaluation_set(task, params)
-    val_x0s = selection.validation_set(task, params) if config.keep_best else None
+    val_x0s = selection.validation_set(task, params, GENERIC_EVAL_STATES) if config.keep_best else None
     best = selection.load_best(rd.path, state.nets.actor) if rd is not None and config.keep_best else None
     final_eval = metrics[-1]["eval"] if metrics and "eval" in metrics[-1] else {}
     clock = run.Clock(prog.wall_seconds)

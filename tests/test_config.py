@@ -120,3 +120,17 @@ def test_the_flat_form_of_a_config_reads_as_the_nested_form():
     del old["to_explore"], old["keep_checkpoints"]
     loaded = CactoConfig.from_dict(json.loads(json.dumps(old)))
     assert loaded.to_explore == PhaseConfig().to_explore and loaded.keep_checkpoints == RunConfig().keep_checkpoints
+
+
+def test_derived_defaults_follow_the_rules_and_check_their_inputs():
+    from cacto_algo import algo_defaults
+
+    pm = algo_defaults.derived_defaults(5, 2, 200)  # a point mass's dimensions and horizon
+    assert (pm.to_problems, pm.total_updates, pm.td_n, pm.batch_size, pm.buffer_size) == (350, 35_000, 200, 2048, 2**17)
+    assert algo_defaults.derived_defaults(40, 20, 10).to_problems == 1000  # clipped above
+    assert algo_defaults.derived_defaults(1, 1, 5).to_problems == 100  # and below
+    assert algo_defaults.derived_defaults(1, 1, 5).buffer_size == 2**15
+    assert algo_defaults.derived_defaults(30, 10, 999).buffer_size == 2**18
+    for bad in ((0, 1, 5), (1, 1.5, 5), (1, 1, True)):
+        with pytest.raises(ValueError, match="positive int"):
+            algo_defaults.derived_defaults(*bad)

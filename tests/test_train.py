@@ -285,8 +285,14 @@ def test_presets_and_per_task_table():
     car = CactoConfig.for_task("CactoDubinsCar-v0")
     assert (car.to_problems, car.total_updates, car.buffer_size, car.actor_weight_decay) == (500, 200_000, 2**16, 1e-2)
     assert CactoConfig.for_task("CactoManipulator-v0").batch_size == 1024
-    # a task missing from the table gets the generic row
-    generic = CactoConfig.for_task(THIRD_PARTY_ID)
+    # a registered task missing from the table gets the row derived from its dimensions and horizon (the third
+    # party's pendulum: n 3, m 1, T 60): N = 50 (n + m), 100 N updates, Monte-Carlo TD(T), the first phase in the
+    # buffer; an id that is not registered gets the generic row
+    derived = CactoConfig.for_task(THIRD_PARTY_ID)
+    assert (derived.to_problems, derived.total_updates, derived.td_n) == (200, 20_000, 60)
+    assert (derived.batch_size, derived.buffer_size) == (2048, 2**15)
+    assert derived == CactoConfig.for_task("Unregistered-v0", task=cacto_envs.make_task(THIRD_PARTY_ID))
+    generic = CactoConfig.for_task("Unregistered-v0")
     assert (generic.to_problems, generic.total_updates, generic.td_n) == (200, 20_000, 25)
     # a network dict override merges with the preset; overrides win over the table
     merged = CactoConfig.for_task(TASK_ID, "cacto", network={"critic_widths": (8,)}, td_n=7)
