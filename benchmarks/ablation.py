@@ -64,6 +64,11 @@ VARIANTS: dict[str, dict] = {
     },
 }
 
+#: Variants that stand for a task without a row (a third party's copy of the task, which trains and is evaluated as
+#: the task itself): the row derived from its dimensions and horizon (``algo_defaults.derived_defaults``, what such a
+#: copy gets now) and the fixed mid-sized row it got before (``algo_defaults.GENERIC``).
+ROW_VARIANTS = ("derived-row", "generic-row")
+
 DIAGNOSTICS = (
     "to_success_rate",
     "to_capped_rate",
@@ -84,30 +89,54 @@ def _cell_path(task_id: str, variant: str, seed: int, minutes: float) -> Path:
     return CELLS / f"{task_id}-{variant}-s{seed}-{minutes:g}min.json"
 
 
+def third_party_copy(task_id: str):
+    """A third party's copy of a built-in task: the same class and fields under the id ``ThirdPartyCopyOf<id>``,
+    registered (once) as a user would: no row in the table, no calibrated iLQR budget, no reference optimum."""
+    import dataclasses
+
+    import cacto_envs
+
+    copy = dataclasses.replace(cacto_envs.make_task(task_id), id=f"ThirdPartyCopyOf{task_id}")
+    if copy.id not in cacto_envs.list_tasks():
+        cacto_envs.register_task(copy)
+    return copy
+
+
 def run_cell(task_id: str, variant: str, seed: int, minutes: float) -> dict:
     """One training run of a variant, with its curve, diagnostics and final scores (newest and best actor)."""
-    from cacto_algo import training
+    import dataclasses
+
+    from cacto_algo import algo_defaults, training
     from cacto_algo.config import CactoConfig
     from cacto_algo.provenance import provenance
 
-    overrides = dict(VARIANTS[variant])
-    if "td_n" in overrides:
-        import cacto_envs
-
-        overrides["td_n"] = min(overrides["td_n"], cacto_envs.make_task(task_id).horizon)
-    config = CactoConfig.for_task(task_id, max_minutes=minutes, **overrides)
-    run_dir = Path("out/ablation/runs") / f"{task_id}-{variant}-s{seed}-{minutes:g}min"
-    result = training.train(task_id, config, seed=seed, run_dir=run_dir, progress=False)
     task = training._resolve_task(task_id)
     params = task.default_params()
+    trained = task_id
+    if variant in ROW_VARIANTS:  # train the third party's copy with the row it gets, score it as the task itself
+        copy = third_party_copy(task_id)
+        trained = copy.id
+        row = {} if variant == "derived-row" else dataclasses.asdict(algo_defaults.GENERIC)
+        config = CactoConfig.for_task(copy.id, task=copy, max_minutes=minutes, **row)
+        overrides = row or dataclasses.asdict(algo_defaults.task_defaults(copy.id, copy))
+    else:
+        overrides = dict(VARIANTS[variant])
+        if "td_n" in overrides:
+            overrides["td_n"] = min(overrides["td_n"], task.horizon)
+        config = CactoConfig.for_task(task_id, max_minutes=minutes, **overrides)
+    run_dir = Path("out/ablation/runs") / f"{task_id}-{variant}-s{seed}-{minutes:g}min"
+    result = training.train(trained, config, seed=seed, run_dir=run_dir, progress=False)
     evalset = training.evaluation_set(task, params)
     best = None
     if result.best is not None:
         rows, _ = training.evaluate_actor(task, params, config, result.policy("best"), evalset)
         best = {"iteration": result.best.iteration, "validation_cost": result.best.validation_cost, **rows["policy"]}
     curve = cells.eval_curve(result.metrics)
+    if trained != task_id and curve:  # the copy had no reference: score its last actor as the task itself
+        rows, _ = training.evaluate_actor(task, params, config, result.policy("last"), evalset)
+        curve[-1] = {**curve[-1], **{k: rows["policy"][k] for k in ("mean_cost", "best_basin_rate", "gap_closed")}}
     diag = [{"iteration": m["iteration"], **{k: m.get(k) for k in DIAGNOSTICS}} for m in result.metrics]
-    rows = {k: v for k, v in result.final_eval.items() if k != "policy"}
+    rows = {k: dataclasses.asdict(v) for k, v in evalset.rows.items()}
     return {
         "task": task_id,
         "variant": variant,
@@ -143,7 +172,9 @@ def summary(cells_done: list[dict]) -> dict:
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--task", default="CactoDubinsCar-v0")
-    parser.add_argument("--variants", nargs="+", default=["defaults", "guided"], choices=sorted(VARIANTS))
+    parser.add_argument(
+        "--variants", nargs="+", default=["defaults", "guided"], choices=sorted(VARIANTS) + list(ROW_VARIANTS)
+    )
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--minutes", type=float, default=15.0)
     parser.add_argument("--cores", type=int, nargs="+", default=None, help="pin each cell to these cores")

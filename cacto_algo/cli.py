@@ -2,7 +2,9 @@
 
     cacto train TASK [--algo cacto-bic] [--seed 0] [--minutes M] [--updates N] [--out DIR] [--resume]
                                     # train a CACTO-family policy; prints the evaluation table (the policy's
-                                    # warm-start score next to the naive / constant-push / side-push rows),
+                                    # warm-start score next to the naive / constant-push / side-push rows and,
+                                    # where the reference optimum has them, the best held constant and the
+                                    # per-point best constant, an oracle),
                                     # writes metrics.jsonl, eval.json, checkpoints/ and plots/ into DIR
                                     # (default runs/<task>-<algo>-s<seed>)
     cacto train TASK --init-from SNAPSHOT --out DIR   # continue a snapshot in a new run dir
@@ -81,8 +83,10 @@ CONFIG_FLAGS = {
     "eval_every": "eval_every",
     "updates_schedule": "updates_schedule",
 }
-#: The reference rows of the table, in order (those present in the evaluation are printed).
-TABLE_ROWS = ("naive", "constant push", "side push")
+#: The reference rows of the table, in order (those present in the evaluation are printed): ``evaluate.REFERENCE_ROWS``.
+TABLE_ROWS = ("naive", "constant push", "side push", "best constant", "best constant per point")
+#: The rows that are oracles, not providers (``evaluate.ORACLE_ROWS``): labelled so in the table.
+ORACLE_ROWS = ("best constant per point",)
 
 
 def _positive_budgets(args: argparse.Namespace) -> None:
@@ -150,23 +154,35 @@ def _duration(seconds: float) -> str:
 
 
 def print_table(result, rows: dict, kind: str, file=None) -> None:
-    """The evaluation table: the policy's TO-from-warm-start scores next to the reference rows, the budget."""
+    """The evaluation table: the policy's TO-from-warm-start scores next to the reference rows (``TABLE_ROWS``,
+    those in ``rows``; an oracle row labelled "(oracle)" with a note), the budget."""
     file = sys.stdout if file is None else file
     pol = rows.get("policy", {})
     n = pol.get("n")
     print(f"\n{result.task_id} | {result.config.algo} | seed {result.seed} | {kind}, {n} start states", file=file)
-    header = f"  {'warm start for TO':<22}{'mean cost':>12}{'best-basin R':>15}{'gap closed G':>15}{'TO success':>12}"
+    header = f"  {'warm start for TO':<32}{'mean cost':>12}{'best-basin R':>15}{'gap closed G':>15}{'TO success':>12}"
     print(header, file=file)
-    names = [("policy", f"policy ({result.config.algo})")] + [(r, r) for r in TABLE_ROWS if r in rows]
+    names = [("policy", f"policy ({result.config.algo})")]
+    if "newest policy" in rows:  # the train command scored the best and the newest actor
+        names = [("policy", f"best policy ({result.config.algo})"), ("newest policy", "newest policy")]
+    names += [(r, f"{r} (oracle)" if r in ORACLE_ROWS else r) for r in TABLE_ROWS if r in rows]
     for key, label in names:
         row = rows[key]
         print(
-            f"  {label:<22}{_fmt(row.get('mean_cost'), '.3f', 12)}{_fmt(row.get('best_basin_rate'), '.3f', 15)}"
+            f"  {label:<32}{_fmt(row.get('mean_cost'), '.3f', 12)}{_fmt(row.get('best_basin_rate'), '.3f', 15)}"
             f"{_fmt(row.get('gap_closed'), '.3f', 15)}{_fmt(row.get('success_rate'), '.0%', 12)}",
+            file=file,
+        )
+    if any(r in rows for r in ORACLE_ROWS):
+        print(
+            "  (oracle: per point the best of the 32 held constant actions, picked knowing the TO results: an upper "
+            "bound of constant warm starts, not a provider)",
             file=file,
         )
     if pol.get("policy_alone_cost") is not None:
         print(f"  (the policy's own rollout, without TO: mean cost {pol['policy_alone_cost']:.3f})", file=file)
+    if pol.get("which"):
+        print(f"  (policy: {pol['which']})", file=file)
     r = pol.get("best_basin_rate")
     if r is None or not math.isfinite(r):
         why = "defined on the Hard Region grid of navigation tasks"
@@ -181,6 +197,20 @@ def print_table(result, rows: dict, kind: str, file=None) -> None:
     )
 
 
+def _which(result, policy: str) -> str:
+    """Which actor a table scores, in words."""
+    best, n = result.best, result.progress.iteration
+    if best is None:
+        return f"the newest actor (after iteration {n}; the run kept no best policy)"
+    if policy == "last" or best.iteration == n:
+        also = ", also the best on the validation set" if best.iteration == n else ""
+        return f"the newest actor (after iteration {n}{also})"
+    return (
+        f"the best actor on the validation set (after iteration {best.iteration} of {n}, validation cost "
+        f"{best.validation_cost:.3f}); --policy last scores the newest"
+    )
+
+
 def _write_eval_json(result, rows: dict, kind: str, path: Path) -> None:
     doc = {
         "task": result.task_id,
@@ -189,6 +219,7 @@ def _write_eval_json(result, rows: dict, kind: str, path: Path) -> None:
         "evaluation_set": kind,
         "progress": dataclasses.asdict(result.progress),
         "rows": rows,
+        "oracle_rows": [r for r in ORACLE_ROWS if r in rows],  # rows that are upper bounds, not providers
     }
     run.write_json(path, doc)
 
@@ -245,6 +276,19 @@ def _cmd_train(args: argparse.Namespace) -> int:
             task, params, config, result.state.nets, training.evaluation_set(task, params)
         )
     kind = _evaluation_kind(task)
+    if result.best is not None and result.best.iteration != result.progress.iteration:  # a user gets the best
+        rows = {**rows, "policy": dict(rows["policy"])}
+        rows["policy"]["which"] = _which(result, "last")
+        best_rows, policy_solution = training.evaluate_actor(
+            task, params, config, result.policy("best"), training.evaluation_set(task, params)
+        )
+        rows = {
+            "policy": {**best_rows["policy"], "which": _which(result, "best")},
+            "newest policy": rows["policy"],
+            **{k: v for k, v in rows.items() if k != "policy"},
+        }
+    elif result.best is not None:
+        rows = {**rows, "policy": {**rows["policy"], "which": _which(result, "best")}}
     _write_eval_json(result, rows, kind, out / "eval.json")
     plot_paths = [] if args.no_plots else plots.write_run_plots(result, policy_solution=policy_solution)
     print_table(result, rows, kind)
@@ -275,7 +319,8 @@ def _cmd_eval(args: argparse.Namespace) -> int:
     task = cacto_envs.make_task(result.task_id)
     params = task.default_params()
     evalset = training.evaluation_set(task, params)
-    rows, solved = training.evaluate_policy(task, params, result.config, result.state.nets, evalset)
+    rows, solved = training.evaluate_actor(task, params, result.config, result.policy(args.policy), evalset)
+    rows["policy"]["which"] = _which(result, args.policy)
     run_dir = Path(args.run_dir)
     kind = _evaluation_kind(task)
     _write_eval_json(result, rows, kind, run_dir / "eval.json")
@@ -344,10 +389,18 @@ def build_parser() -> argparse.ArgumentParser:
         "eval",
         help="re-evaluate a run's policy",
         description="Load a run (its newest good checkpoint), evaluate the policy's warm starts on the task's "
-        "evaluation set, print the table and write RUN_DIR/eval.json (and RUN_DIR/plots/ with --plots).",
+        "evaluation set, print the table and write RUN_DIR/eval.json (and RUN_DIR/plots/ with --plots). By default "
+        "it scores the run's best policy on its validation set (cacto_algo.selection), and says which it is.",
     )
     ev.add_argument("run_dir", help="a directory written by `cacto train`")
     ev.add_argument("--plots", action="store_true", help="also write the plots into RUN_DIR/plots/")
+    ev.add_argument(
+        "--policy",
+        choices=("best", "last"),
+        default="best",
+        help="which actor to score: the best on the run's validation set (default; the newest if the run kept none) "
+        "or the newest",
+    )
     ev.set_defaults(func=_cmd_eval)
 
     snap = sub.add_parser(

@@ -102,10 +102,13 @@ def test_train_writes_the_run_and_prints_the_table(tiny_run):
         assert (out / name).is_file(), name
     assert checkpoint.list_checkpoints(out / "checkpoints")
     assert "policy (cacto-bic)" in stdout and "naive" in stdout and "mean cost" in stdout
+    assert "(policy: the " in stdout  # which actor the table scores (the best on the validation set, or the newest)
     assert str(out / "plots") in stdout and str(out / "metrics.jsonl") in stdout
     doc = json.loads((out / "eval.json").read_text())
     assert doc["task"] == FAST_TASK and doc["progress"]["updates"] == 20
-    assert set(doc["rows"]) == {"policy", "naive"} and doc["rows"]["policy"]["n"] == training.GENERIC_EVAL_STATES
+    # the best actor's row, and the newest one's when it is another
+    assert set(doc["rows"]) - {"newest policy"} == {"policy", "naive"}
+    assert doc["rows"]["policy"]["n"] == training.GENERIC_EVAL_STATES and "which" in doc["rows"]["policy"]
     saved = json.loads((out / "config.json").read_text())["config"]
     phase, budgets = saved["phase"], saved["run"]
     assert phase["to_problems"] == 16 and phase["updates_schedule"] == [10] and budgets["total_updates"] == 20
@@ -132,11 +135,15 @@ def test_eval_reevaluates_the_run(tiny_run, capsys):
     capsys.readouterr()
     assert cli.main(["eval", str(out), "--plots"]) == 0
     stdout = capsys.readouterr().out
-    assert "policy (cacto-bic)" in stdout and "naive" in stdout
+    assert "policy (cacto-bic)" in stdout and "naive" in stdout and "(policy: the " in stdout
     after = json.loads((out / "eval.json").read_text())
-    # the same policy on the same start states: the same TO costs
+    # the same (best) policy on the same start states: the same TO costs as the train command's table
     assert after["rows"]["policy"]["mean_cost"] == pytest.approx(before["rows"]["policy"]["mean_cost"], rel=1e-6)
     assert after["rows"]["naive"] == before["rows"]["naive"]
+    assert cli.main(["eval", str(out), "--policy", "last"]) == 0
+    last = json.loads((out / "eval.json").read_text())["rows"]["policy"]
+    newest = before["rows"].get("newest policy", before["rows"]["policy"])
+    assert last["mean_cost"] == pytest.approx(newest["mean_cost"], rel=1e-6) and "newest" in last["which"]
 
 
 def test_resume_extends_the_budget(tiny_run, capsys):
@@ -277,8 +284,44 @@ def test_train_point_mass_prints_the_reference_rows(tmp_path, capsys):
     assert "Hard Region grid" in stdout
     for row in ("policy (cacto-bic)", "naive", "constant push", "side push", "best-basin R", "gap closed G"):
         assert row in stdout, row
+    assert "best constant " in stdout and "best constant per point (oracle)" in stdout
     for name in ("value_map.png", "trajectories.png", "curves.png"):
         assert (out / "plots" / name).is_file()
     assert sorted((out / "plots" / "bic").glob("iteration_*.png")) and "variance maps" in stdout  # CACTO-BIC
     rows = json.loads((out / "eval.json").read_text())["rows"]
-    assert set(rows) == {"policy", "naive", "constant push", "side push"}
+    assert set(rows) == {"policy", *evaluate.REFERENCE_ROWS}
+
+
+def test_the_table_prints_the_reference_rows_and_marks_the_oracle(tmp_path, capsys):
+    """print_table and eval.json on hand-made rows: every reference row present, in order; the oracle says so."""
+    assert cli.TABLE_ROWS == evaluate.REFERENCE_ROWS and cli.ORACLE_ROWS == evaluate.ORACLE_ROWS
+    config = CactoConfig.for_task("CactoPointMass-v0")
+    result = training.TrainResult(
+        task_id="CactoPointMass-v0", seed=0, config=config, state=None,
+        progress=checkpoint.Progress(iteration=1, updates=10, to_problems=16, wall_seconds=3.0),
+        metrics=[], final_eval={}, run_dir=tmp_path,
+    )  # fmt: skip
+    score = lambda c, r, g: {"mean_cost": c, "best_basin_rate": r, "gap_closed": g, "success_rate": 1.0, "n": 112}  # noqa: E731
+    rows = {
+        "policy": score(-70.0, 0.8, 0.95),
+        "naive": score(14.07, 0.07, 0.0),
+        "side push": score(-76.7, 0.88, 0.98),
+        "best constant": score(-64.8, 0.5, 0.85),
+        "best constant per point": score(-78.0, 0.96, 0.999),
+    }
+    cli.print_table(result, rows, "Hard Region grid")
+    out = capsys.readouterr().out
+    lines = [line.strip() for line in out.splitlines()]
+    labels = ["policy (cacto-bic)", "naive", "side push", "best constant", "best constant per point (oracle)"]
+    found = [next(i for i, line in enumerate(lines) if line.startswith(label + " ")) for label in labels]
+    assert found == sorted(found)  # in TABLE_ROWS order, the absent constant push skipped
+    assert "constant push" not in out
+    assert lines[found[3]].split()[2:5] == ["-64.800", "0.500", "0.850"]
+    assert lines[found[4]].split()[5:8] == ["-78.000", "0.960", "0.999"]
+    assert "oracle: per point the best of the 32 held constant actions" in out
+    cli._write_eval_json(result, rows, "Hard Region grid", tmp_path / "eval.json")
+    doc = json.loads((tmp_path / "eval.json").read_text())
+    assert set(doc["rows"]) == set(rows) and doc["oracle_rows"] == ["best constant per point"]
+    # without the constant rows (an older reference): neither they nor the note
+    cli.print_table(result, {k: rows[k] for k in ("policy", "naive", "side push")}, "Hard Region grid")
+    assert "best constant" not in capsys.readouterr().out
