@@ -40,9 +40,30 @@ def logsym(z: jax.Array) -> jax.Array:
     return jnp.sign(z) * jnp.log1p(jnp.abs(z))
 
 
+#: :func:`td_target` skips the target critic when no sample of the batch bootstraps; False always runs it (the
+#: straightforward formulation that tests/test_losses.py and ``benchmarks/train_speed.py --phases`` compare
+#: against). Read when a function is traced.
+SKIP_UNUSED_BOOTSTRAP = True
+
+
 def td_target(net: NetworkConfig, target_layers, normalizer, task: Task, params: Params, batch: Batch) -> jax.Array:
-    """y = Vbar + (1 - done) V'(x_boot), [S], without gradient."""
-    v_boot = jax.vmap(lambda x: networks.state_value(net, target_layers, normalizer, task, params, x))(batch.x_boot)
+    """y = Vbar + (1 - done) V'(x_boot), [S], without gradient.
+
+    The target critic runs only if some sample bootstraps (a run-time branch, ``lax.cond``): with Monte-Carlo
+    targets (td_n >= T: the point mass's row, and the derived row of a task without one) every sample is done
+    and y = Vbar: the target's forward pass (one of the two in a critic step's loss, of the three in a std-critic
+    step's) would be thrown away (the measured gain: docs/algorithm.md, "Update speed").
+    """
+
+    def bootstrap(x_boot):
+        return jax.vmap(lambda x: networks.state_value(net, target_layers, normalizer, task, params, x))(x_boot)
+
+    if SKIP_UNUSED_BOOTSTRAP:
+        out = jax.eval_shape(bootstrap, batch.x_boot)
+        nothing = lambda x_boot: jnp.zeros(out.shape, out.dtype)  # noqa: E731
+        v_boot = jax.lax.cond(jnp.all(batch.done), nothing, bootstrap, batch.x_boot)
+    else:
+        v_boot = bootstrap(batch.x_boot)
     y = batch.cost_to_go + jnp.where(batch.done, 0.0, v_boot)
     return jax.lax.stop_gradient(y)
 

@@ -213,6 +213,37 @@ def test_td_target_uses_target_critic_and_done_mask():
     )  # the two critics differ: the test can tell them apart
 
 
+def test_td_target_skips_the_target_critic_only_when_every_sample_is_done(monkeypatch):
+    """The run-time branch of td_target against the straightforward formulation (the target critic on every batch,
+    SKIP_UNUSED_BOOTSTRAP = False): equal y, and equal Sobolev and std-critic losses and gradients, for a batch
+    where some samples bootstrap and for one where all are done (Monte-Carlo targets)."""
+    net = _net()
+    critic, target, _ = _layers(net)
+    all_done = dataclasses.replace(BATCH, done=jnp.ones(3, bool))
+    critic_loss = _critic_loss(net, sobolev=True)
+    std_loss = functools.partial(losses.std_critic_loss, net=net, task=TASK, params=PARAMS)
+
+    def evaluate(batch):  # new functions each time: the flag is read when they are traced
+        y = jax.jit(lambda t: losses.td_target(net, t, NORMALIZER, TASK, PARAMS, batch))(target)
+        c = jax.jit(jax.value_and_grad(lambda c: critic_loss(c, target, NORMALIZER, batch), has_aux=True))(critic)
+        s = jax.jit(jax.value_and_grad(lambda s: std_loss(s, critic, target, NORMALIZER, batch), has_aux=True))(critic)
+        return y, c, s
+
+    def jaxpr(batch):
+        return str(jax.make_jaxpr(lambda t: losses.td_target(net, t, NORMALIZER, TASK, PARAMS, batch))(target))
+
+    got = {"some": evaluate(BATCH), "all": evaluate(all_done)}
+    assert "cond" in jaxpr(BATCH)
+    monkeypatch.setattr(losses, "SKIP_UNUSED_BOOTSTRAP", False)
+    want = {"some": evaluate(BATCH), "all": evaluate(all_done)}
+    assert "cond" not in jaxpr(BATCH)
+    for case in got:
+        for a, b in zip(jax.tree_util.tree_leaves(got[case]), jax.tree_util.tree_leaves(want[case])):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-6, atol=1e-7)
+    np.testing.assert_array_equal(np.asarray(got["all"][0]), np.asarray(BATCH.cost_to_go))  # y = Vbar exactly
+    assert not np.allclose(np.asarray(got["some"][0]), np.asarray(BATCH.cost_to_go))  # a bootstrap was added
+
+
 def test_actor_loss_matches_numpy_and_skips_terminal_samples():
     net = _net()
     critic, _, actor = _layers(net)
