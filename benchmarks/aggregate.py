@@ -8,7 +8,9 @@ Input: every ``benchmarks/results/runs/<suite>/*.json`` written by ``benchmarks.
     seeds of each seed's last checkpoint;
   * wall time and samples to reach R >= 0.9: per seed the first checkpoint that reaches it; the median over the
     seeds when at least half of them reached it, else "not reached (k/n)";
-  * wall time to beat the side push on both scores (R and G strictly above its row): the same rule;
+  * wall time to beat the no-learning rows on both scores (R and G strictly above those of EVERY reference row
+    that is a provider: naive, the pushes, the best constant; the oracle "best constant per point",
+    ``suites.ORACLE_ALGOS``, is shown but not counted): the same rule;
   * the standalone policy's mean episode cost (no TO).
 Wall times are training times (evaluations excluded, see ``benchmarks.run``). Every row names its budget and the
 device it ran on. The leaderboard is a pure function of the result files: regenerating it from the same files
@@ -26,7 +28,7 @@ from pathlib import Path
 import numpy as np
 
 from benchmarks.run import RESULTS
-from benchmarks.suites import SUITES
+from benchmarks.suites import ORACLE_ALGOS, SUITES
 
 LEADERBOARD = Path(__file__).resolve().parent.parent / "leaderboard.md"
 PLOTS = Path(__file__).resolve().parent / "results" / "plots"
@@ -43,9 +45,16 @@ ORDER = (
     "torchrl-ppo",
     "torchrl-sac",
     "cacto-bic-torchrl",
+    "best constant per point",
     "side push",
+    "best constant",
     "constant push",
     "naive",
+)
+#: What an oracle row is, said under a table that shows one.
+ORACLE_NOTE = (
+    "'(oracle)': per point the best of the 32 held constant actions of the reference search, picked with knowledge "
+    "of the TO results: an upper bound of constant warm starts, not a provider (not among the rows to beat)."
 )
 
 
@@ -104,18 +113,18 @@ def summarize(cells: list[dict]) -> list[dict]:
     groups: dict[tuple, list] = {}
     for c in cells:
         groups.setdefault((c["suite"], c["task"], c["algorithm"]), []).append(c)
-    side = {(s, t): g[0]["final"] for (s, t, a), g in groups.items() if a == "side push"}
+    to_beat = provider_rows(groups)
     best_ppo = _best_ppo(groups)
     out = []
     for (suite, task, algo), group in groups.items():
         finals = [c["final"] for c in group if c["final"]]
-        ref = side.get((suite, task))
+        refs = to_beat.get((suite, task))
 
-        def beats_side(row, ref=ref):
-            return (
-                ref is not None
-                and _num(row["best_basin_rate"]) > _num(ref["best_basin_rate"])
+        def beats_rows(row, refs=refs):
+            return bool(refs) and all(
+                _num(row["best_basin_rate"]) > _num(ref["best_basin_rate"])
                 and _num(row["gap_closed"]) > _num(ref["gap_closed"])
+                for ref in refs.values()
             )
 
         out.append(
@@ -133,7 +142,9 @@ def summarize(cells: list[dict]) -> list[dict]:
                     for k in ("mean_cost", "best_basin_rate", "gap_closed", "policy_alone_cost")
                 },
                 "to_target_r": time_to(group, lambda r: _num(r["best_basin_rate"]) >= TARGET_R),
-                "to_beat_side_push": time_to(group, beats_side) if ref is not None else None,
+                "oracle": algo in ORACLE_ALGOS,
+                "rows_to_beat": sorted(refs, key=_rank) if refs else [],
+                "to_beat_rows": time_to(group, beats_rows) if refs else None,
                 "best_ppo": best_ppo.get((suite, task)),
                 "to_best_ppo_r": (
                     time_to(group, lambda r, b=best_ppo[(suite, task)]: _num(r["best_basin_rate"]) >= b["r"])
@@ -142,6 +153,16 @@ def summarize(cells: list[dict]) -> list[dict]:
                 ),
             }
         )
+    return out
+
+
+def provider_rows(groups: dict) -> dict:
+    """Per (suite, task): the final rows of its reference cells that are providers (every no-learning row but the
+    oracles, ``ORACLE_ALGOS``), algorithm -> row: the rows a method must beat on R and G."""
+    out: dict = {}
+    for (suite, task, algo), group in groups.items():
+        if group[0]["kind"] == "reference" and algo not in ORACLE_ALGOS and group[0]["final"]:
+            out.setdefault((suite, task), {})[algo] = group[0]["final"]
     return out
 
 
@@ -209,8 +230,9 @@ def leaderboard(summaries: list[dict]) -> str:
         "evaluation set (`benchmarks/run.py`). Scores: median [quartiles] over seeds at the end of training. "
         "TO cost: iLQR warm-started by the policy's rollout; R: best-basin rate; G: gap closed; alone: the policy's "
         f"own mean episode cost, no TO. Times are training wall time (evaluations excluded); samples are env steps "
-        f"(RL) or TO problems (CACTO). 'to R >= {TARGET_R}' and 'to beat side push' (R and G above that row) are "
-        "medians over the seeds that got there, shown when at least half did.",
+        f"(RL) or TO problems (CACTO). 'to R >= {TARGET_R}' and 'to beat the rows' (R and G above those of every "
+        "no-learning row that is a provider: naive, the pushes, the best constant where shown) are medians over the "
+        "seeds that got there, shown when at least half did.",
         "",
     ]
     by_table: dict[tuple, list] = {}
@@ -232,24 +254,30 @@ def leaderboard(summaries: list[dict]) -> str:
                 "time as a share of the PPO's.",
                 "",
             ]
+        beat = rows[0].get("rows_to_beat")
+        if beat:
+            lines += [f"'to beat the rows': R and G above each of {', '.join(beat)}.", ""]
         lines += [
             f"| method | seeds | TO cost | R | G | alone | to R >= {TARGET_R} (time) | to R >= {TARGET_R} (samples) "
-            "| to beat side push | to best PPO's R | budget | device |",
+            "| to beat the rows | to best PPO's R | budget | device |",
             "|---|---|---|---|---|---|---|---|---|---|---|---|",
         ]
         for s in sorted(rows, key=lambda r: _rank(r["algorithm"])):
             f = s["final"]
             ref = s["kind"] == "reference"
+            name = f"{s['algorithm']} (oracle)" if s.get("oracle") else s["algorithm"]
             lines.append(
-                f"| {s['algorithm']} | {'-' if ref else s['seeds']} | {_fmt(f['mean_cost'])} | "
+                f"| {name} | {'-' if ref else s['seeds']} | {_fmt(f['mean_cost'])} | "
                 f"{_fmt(f['best_basin_rate'])} | {_fmt(f['gap_closed'])} | {_fmt(f['policy_alone_cost'])} | "
                 f"{'-' if ref else _fmt_time(s['to_target_r'])} | "
                 f"{'-' if ref else _fmt_time(s['to_target_r'], samples=True)} | "
-                f"{'-' if ref else _fmt_time(s['to_beat_side_push'])} | "
+                f"{'-' if ref else _fmt_time(s['to_beat_rows'])} | "
                 f"{'-' if ref else _fmt_share(s.get('to_best_ppo_r'), s.get('best_ppo'))} | {_budget(s)} | "
                 f"{s['device']} |"
             )
         lines.append("")
+        if any(s.get("oracle") for s in rows):
+            lines += [ORACLE_NOTE, ""]
     if not by_table:
         lines += ["No results yet: run `python -m benchmarks.run --suite pointmass-paper`.", ""]
     return "\n".join(lines)
@@ -313,7 +341,11 @@ def plot(cells: list[dict], out_dir: Path = PLOTS) -> list[Path]:
                     if not mine:
                         continue
                     if mine[0]["kind"] == "reference":
-                        ax.axhline(_num(mine[0]["final"][key]), color="gray", linewidth=1, linestyle=":", label=algo)
+                        oracle = algo in ORACLE_ALGOS
+                        ax.axhline(
+                            _num(mine[0]["final"][key]), color="gray", linewidth=1, linestyle="--" if oracle else ":",
+                            label=f"{algo} (oracle)" if oracle else algo,
+                        )  # fmt: skip
                         continue
                     top = max(r[x_key] for c in mine for r in c["curve"])
                     lo = min(r[x_key] for c in mine for r in c["curve"])

@@ -1,10 +1,14 @@
 """The reference optimum of the evaluation grid: the best TO cost that many diverse warm starts reach, per point.
 
     python -m benchmarks.reference_optimum [--tasks CactoPointMass-v0 ...] [--in-process] [--plot-only]
+    python -m benchmarks.reference_optimum --rows-only [--tasks ...]   # only the constant rows, into the entries
 
 The search itself (the warm-start families, the padded batched solves, the neighbour rounds, the per-family
 scores, the atomic merge) is library code: ``cacto_algo.reference`` (its families in
-``cacto_algo.warm_start_families``). This script runs it per task and writes the results.
+``cacto_algo.warm_start_families``). This script runs it per task and writes the results. ``--rows-only`` keeps
+each task's searched entry and only (re)computes its two rows of the held constant actions, "best constant" and the
+oracle "best constant per point" (``cacto_algo.reference.update_constant_rows``: the 32 constants solved at the
+rows' budget on the grid, a minute or a few per task on one core).
 
 Writes cacto_algo/data/reference_optimum.json (package data, ``evaluate.reference_path()``; merged per task:
 ``--tasks`` updates only those entries, atomically) and benchmarks/results/reference_optimum.png (per task: the grid
@@ -25,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from cacto_algo.evaluate import reference_path
-from cacto_algo.reference import merge_task, search_task
+from cacto_algo.reference import merge_task, search_task, update_constant_rows
 
 RESULTS = Path(__file__).parent / "results"
 OUT_JSON = reference_path()
@@ -60,9 +64,12 @@ def plot(path: Path = OUT_JSON, out: Path = OUT_PNG) -> None:
             ax.set_aspect("equal")
             rows = e["rows"]
             sub = ", ".join(
-                f"{n}: R {rows[n]['best_basin_rate']:.2f} G {rows[n]['gap_closed']:.2f}"
-                for n in ("constant push", "side push")
+                f"{n}{' (oracle)' if rows[n].get('oracle') else ''}: R {rows[n]['best_basin_rate']:.2f} "
+                f"G {rows[n]['gap_closed']:.2f}"
+                for n in ("constant push", "side push", "best constant", "best constant per point")
+                if n in rows
             )
+            sub = sub.replace(", best constant:", ",\nbest constant:", 1)
             ax.set_title(f"{task_id}: {title}\n{sub}", fontsize=9)
     fig.tight_layout()
     tmp = out.with_name(out.stem + f".tmp{os.getpid()}" + out.suffix)
@@ -79,24 +86,40 @@ def _summary(task_id: str, e: dict) -> str:
     return f"{task_id}: best mean {e['mean_best']:.2f}, {e['problems_total']} problems, {e['seconds']:.0f} s | {rows}"
 
 
+def _rows_summary(task_id: str, out: dict) -> str:
+    rows = " | ".join(
+        f"{n}: mean {r['mean_cost']:.2f} R {r['best_basin_rate']:.2f} G {r['gap_closed']:.2f}"
+        for n, r in out["rows"].items()
+    )
+    held = out["constant_rows"]
+    return (
+        f"{task_id}: constant rows at max_iter {held['max_iter']}, {held['problems']} problems, "
+        f"{held['seconds']:.0f} s, below the stored best at {held['beats_best']} points | {rows}"
+    )
+
+
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--tasks", nargs="*", default=list(DEFAULT_TASKS))
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--in-process", action="store_true", help="run the tasks in this process")
     parser.add_argument("--plot-only", action="store_true", help="only redraw the PNG from the JSON")
+    parser.add_argument("--rows-only", action="store_true", help="only the constant rows of each task's searched entry")
     parser.add_argument("--no-plot", action="store_true", help="do not redraw the PNG")
     parser.add_argument("--out", type=Path, default=OUT_JSON)
     args = parser.parse_args(argv)
     if not args.plot_only:
         for task_id in args.tasks:
-            if args.in_process or len(args.tasks) == 1:
+            if (args.in_process or len(args.tasks) == 1) and args.rows_only:
+                print(_rows_summary(task_id, update_constant_rows(task_id, args.out)), flush=True)
+            elif args.in_process or len(args.tasks) == 1:
                 entry = search_task(task_id, args.seed)
                 merge_task(task_id, entry, args.out)
                 print(_summary(task_id, entry), flush=True)
             else:
                 cmd = [sys.executable, "-m", "benchmarks.reference_optimum", "--tasks", task_id]
                 cmd += ["--seed", str(args.seed), "--out", str(args.out), "--no-plot"]
+                cmd += ["--rows-only"] if args.rows_only else []
                 subprocess.run(cmd, check=True, cwd=Path(__file__).resolve().parent.parent)
     data = json.loads(args.out.read_text())
     if not args.no_plot:

@@ -33,6 +33,7 @@ import numpy as np
 
 from benchmarks import cells
 from cacto_algo.config import CactoConfig
+from cacto_algo.plots import REFERENCE_LINESTYLES, reference_label
 from cacto_algo.training import train
 
 RESULTS = Path(__file__).parent / "results"
@@ -170,9 +171,9 @@ def _plot(runs: list[dict], summary: dict, path: Path) -> None:
                 (line,) = ax.plot(x, med, marker="o", markersize=3, label=f"{algo} (median of {len(curves)})")
                 ax.fill_between(x, q1, q3, color=line.get_color(), alpha=0.2)
             refs = group[0]["reference_rows"] if group else {}
-            for name, style in [("naive", ":"), ("constant push", "--"), ("side push", "-.")]:
+            for name, style in REFERENCE_LINESTYLES.items():
                 if name in refs and refs[name].get(key) is not None:
-                    ax.axhline(refs[name][key], color="gray", linestyle=style, linewidth=1, label=name)
+                    ax.axhline(refs[name][key], color="gray", linestyle=style, linewidth=1, label=reference_label(name))
             target = summary.get(task, {}).get("target_best_basin_rate")
             if key == "best_basin_rate" and target is not None:
                 ax.axhline(target, color="black", linewidth=0.8, label=f"{TARGET_SHARE:.0%} of CACTO-SL's final R")

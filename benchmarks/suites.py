@@ -4,8 +4,11 @@
 
 An algorithm is a CACTO configuration ("cacto-bic", "cacto-sl", "cacto"), a baseline of ``baselines.registry``
 ("brax-ppo", "sb3-sac", ...) or a reference row that needs no training ("naive" on any task, "constant push"
-and "side push" on navigation tasks; one cell each, the seed is ignored). "cacto-bic-torchrl" is CACTO-BIC built
-from the TorchRL components of ``cacto_algo.torchrl`` (the same config and evaluation as "cacto-bic").
+and "side push" on navigation tasks, "best constant" and "best constant per point" on the navigation tasks whose
+reference optimum holds them, ``cacto_algo.evaluate.CONSTANT_ROWS``; one cell each, the seed is ignored). "best
+constant per point" is an oracle (``ORACLE_ALGOS``): it picks per point with knowledge of the TO results, so it is
+listed as an upper bound, never as a row to beat. "cacto-bic-torchrl" is CACTO-BIC built from the TorchRL
+components of ``cacto_algo.torchrl`` (the same config and evaluation as "cacto-bic").
 
 Budgets are wall time of TRAINING (the runner's evaluations excluded for the baselines; CACTO's TO phases count,
 they are its data collection; CACTO's own per-iteration evaluation counts against its budget but not in the reported
@@ -21,7 +24,10 @@ import dataclasses
 #: (``cacto_algo.torchrl``)
 TORCHRL_CACTO = "cacto-bic-torchrl"
 CACTO_ALGOS = ("cacto-bic", "cacto-sl", "cacto", TORCHRL_CACTO)
-REFERENCE_ALGOS = ("naive", "constant push", "side push")
+#: the reference rows (``cacto_algo.evaluate.REFERENCE_ROWS``): warm starts that need no learning
+REFERENCE_ALGOS = ("naive", "constant push", "side push", "best constant", "best constant per point")
+#: the reference rows that are oracles, not providers (``cacto_algo.evaluate.ORACLE_ROWS``)
+ORACLE_ALGOS = ("best constant per point",)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -149,4 +155,4 @@ def get(name: str) -> Suite:
     return SUITES[name]
 
 
-__all__ = ["CellBudget", "Suite", "SUITES", "CACTO_ALGOS", "TORCHRL_CACTO", "REFERENCE_ALGOS", "get"]
+__all__ = ["CellBudget", "Suite", "SUITES", "CACTO_ALGOS", "TORCHRL_CACTO", "REFERENCE_ALGOS", "ORACLE_ALGOS", "get"]

@@ -27,6 +27,7 @@ import numpy as np
 
 from benchmarks import cells
 from cacto_algo.config import CactoConfig
+from cacto_algo.plots import REFERENCE_LINESTYLES, reference_label
 from cacto_algo.training import train
 
 RESULTS = Path(__file__).parent / "results"
@@ -117,9 +118,9 @@ def _plot(runs: list[dict], path: Path) -> None:
                 (line,) = ax.plot(grid / 60, med, label=f"{algo} (median of {len(curves)})")
                 ax.fill_between(grid / 60, q1, q3, color=line.get_color(), alpha=0.2)
             refs = group[0]["reference_rows"]
-            for name, style in [("naive", ":"), ("constant push", "--"), ("side push", "-.")]:
+            for name, style in REFERENCE_LINESTYLES.items():
                 if name in refs and refs[name].get(key) is not None:
-                    ax.axhline(refs[name][key], color="gray", linestyle=style, label=name)
+                    ax.axhline(refs[name][key], color="gray", linestyle=style, label=reference_label(name))
             ax.set_xlabel("wall time [min] (TO and evaluation included)")
             ax.set_ylabel(label)
             ax.set_title(task)

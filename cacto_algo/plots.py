@@ -37,8 +37,27 @@ VALUE_MAP_EXTENT = 15.0
 VALUE_MAP_POINTS = 121
 #: The view of the trajectory panels (the obstacle field and the goal lie well inside it).
 FIELD_LIMITS = (-20.0, 20.0)
-#: The reference rows drawn as horizontal lines, and their colours.
-REFERENCE_STYLES = {"naive": "tab:gray", "constant push": "tab:orange", "side push": "tab:green"}
+#: The reference rows (``evaluate.REFERENCE_ROWS``) drawn as horizontal lines, and their colours.
+REFERENCE_STYLES = {
+    "naive": "tab:gray",
+    "constant push": "tab:orange",
+    "side push": "tab:green",
+    "best constant": "tab:purple",
+    "best constant per point": "tab:brown",
+}
+#: Their line styles in the benchmarks' plots of several runs (all grey there); the oracle's is dense dots.
+REFERENCE_LINESTYLES = {
+    "naive": ":",
+    "constant push": "--",
+    "side push": "-.",
+    "best constant": (0, (5, 1, 1, 1, 1, 1)),
+    "best constant per point": (0, (1, 1)),
+}
+
+
+def reference_label(name: str) -> str:
+    """A reference row's legend label: an oracle row (``evaluate.ORACLE_ROWS``) says it is one."""
+    return f"{name} (oracle)" if name in evaluate.ORACLE_ROWS else name
 
 
 def _figure(width: float, height: float) -> Figure:
@@ -216,7 +235,8 @@ def plot_curves(result, path: Path) -> Path | None:
             for name, row in curves["rows"].items():
                 value = row[score_name]
                 if math.isfinite(value):
-                    ax.axhline(value, linestyle="--", linewidth=1, color=REFERENCE_STYLES.get(name), label=name)
+                    color = REFERENCE_STYLES.get(name)
+                    ax.axhline(value, linestyle="--", linewidth=1, color=color, label=reference_label(name))
             ax.set_xlabel(x_label)
             ax.set_ylabel(labels[score_name])
             ax.grid(alpha=0.3)

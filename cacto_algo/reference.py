@@ -26,6 +26,16 @@ cost wins, however small the margin: "neighbours" often wins by last-digit diffe
 solution), the costs and scores (mean cost, R, G) of the reference rows; per family, its per-point best scored
 like a provider (how strong each family is alone); each held constant action scored as a provider on its own
 (the best single constant control; solved with the search cap); problem counts, capped solves and timings.
+
+Two more reference rows come from the held constants, solved at the ROWS' budget (``evaluate.default_config``,
+like every row; with the search cap where it is the same, else solved again, :func:`held_constant_rows`):
+  best constant            the one held constant action whose TO cost, averaged over the grid, is lowest: a
+                           provider (one fixed action for every point, chosen once per task);
+  best constant per point  per point the lowest TO cost over the held constants: an ORACLE, not a provider (it
+                           picks per point with knowledge of the TO results), so it is an upper bound of what a
+                           constant warm start can reach at each point, shown next to the rows, never one to beat.
+:func:`constant_rows` builds them from the constants' costs; :func:`update_constant_rows` solves them for a task
+that is already searched and merges them into its entry (``python -m benchmarks.reference_optimum --rows-only``).
 :func:`merge_task` writes one task's entry into the package data file (``evaluate.reference_path()``) that
 ``evaluate.load_reference`` reads; ``python -m benchmarks.reference_optimum`` runs the search per task.
 """
@@ -36,6 +46,7 @@ import dataclasses
 import json
 import time
 from pathlib import Path
+from types import SimpleNamespace
 
 import jax
 import jax.numpy as jnp
@@ -158,15 +169,22 @@ def neighbour_pairs(points: np.ndarray, changed: np.ndarray, converged: np.ndarr
 
 
 def _row_entry(result: evaluate.WarmStartResult, reference: evaluate.ReferenceOptimum) -> dict:
-    s = evaluate.score(result, reference)
+    max_iter = evaluate.default_config(cacto_envs.make_task(reference.task_id)).max_iter
+    return _costs_entry(result.cost, result.success, reference, max_iter)
+
+
+def _costs_entry(cost, success, reference: evaluate.ReferenceOptimum, max_iter: int) -> dict:
+    """A row's JSON entry: its costs [K] and success flags [K], its scores and the budget they were solved with."""
+    cost, success = np.asarray(cost, float), np.asarray(success, bool)
+    s = evaluate.score(SimpleNamespace(cost=cost, success=success), reference)
     return {
-        "cost": [float(c) for c in result.cost],
-        "success": [bool(v) for v in result.success],
+        "cost": [float(c) for c in cost],
+        "success": [bool(v) for v in success],
         "mean_cost": s.mean_cost,
         "best_basin_rate": s.best_basin_rate,
         "gap_closed": s.gap_closed,
         "success_rate": s.success_rate,
-        "max_iter": evaluate.default_config(cacto_envs.make_task(reference.task_id)).max_iter,
+        "max_iter": int(max_iter),
     }
 
 
@@ -174,7 +192,8 @@ def _families_stage(task, params, x0s, families: dict, best: Best, config: ILQRC
     """Solve every family's warm starts in one stream of batches and offer them to ``best``.
 
     Returns:
-      (name -> [K, F] TO costs from each of the family's warm starts, name -> problem count, capped solves).
+      (name -> [K, F] TO costs from each of the family's warm starts, name -> [K, F] their iLQR success flags,
+      name -> problem count, capped solves).
     """
     to_control = jax.jit(jax.vmap(lambda a: functional.action_to_control(task, params, a)))
     k, t = x0s.shape[0], task.horizon
@@ -189,16 +208,17 @@ def _families_stage(task, params, x0s, families: dict, best: Best, config: ILQRC
     us = np.asarray(to_control(jnp.asarray(actions)))
     result = _solve_padded(task, x0s[idx], us, config, chunk)
     capped = int(np.sum(result.iterations >= config.max_iter))
-    family_costs = {}
+    family_costs, family_success = {}, {}
     for name in families:
         sel = labels == name
         family_costs[name] = result.cost[sel].reshape(k, -1)
+        family_success[name] = result.success[sel].reshape(k, -1)
         sub = evaluate.WarmStartResult(
             cost=result.cost[sel], success=result.success[sel], warm_start_cost=result.warm_start_cost[sel],
             xs=result.xs, us=result.us[sel], iterations=result.iterations[sel], seconds=0.0,
         )  # fmt: skip
         best.offer(idx[sel], sub, name)
-    return family_costs, problems, capped
+    return family_costs, family_success, problems, capped
 
 
 def _neighbours_stage(task, grid, x0s, best: Best, config: ILQRConfig, chunk: int):
@@ -253,8 +273,10 @@ def search_task(task_id: str, seed: int = 0) -> dict:
       The task's JSON entry: "points", "x0s", "skipped" (the grid); "best", "best_family", "best_converged" (per
       point); "rows" (per reference row: its costs, success flags, scores and budget); "mean_best"; "families"
       (what each family is); "best_found_by" (points per winning family); "family_scores" (each family's per-point
-      best scored as a provider); "constant_actions" (each held constant action scored alone, best G first);
-      "problems", "problems_total", "search_capped", "neighbour_rounds", "config", "seconds_by_stage", "seconds".
+      best scored as a provider); "constant_actions" (each held constant action scored alone, best G first,
+      at the search cap); "constant_rows" (the held constants at the rows' budget, see :func:`constant_rows`; the
+      rows "best constant" and "best constant per point" are among "rows"); "problems", "problems_total",
+      "search_capped", "neighbour_rounds", "config", "seconds_by_stage", "seconds".
     """
     t_start = time.perf_counter()
     task = cacto_envs.make_task(task_id)
@@ -274,7 +296,7 @@ def search_task(task_id: str, seed: int = 0) -> dict:
     # 1. the reference rows, with the evaluation's own settings
     t0 = time.perf_counter()
     rows = {}
-    for name, us in evaluate.reference_warm_starts(task, grid, params).items():
+    for name, us in evaluate.reference_warm_starts(task, grid, params, rows=evaluate.FIXED_ROWS).items():
         rows[name] = evaluate.solve_from_warm_starts(task, x0s, us, params, row_config)
         best.offer(np.arange(k), rows[name], name)
     stages["reference rows"] = time.perf_counter() - t0
@@ -283,7 +305,9 @@ def search_task(task_id: str, seed: int = 0) -> dict:
     # 2. the searched families, in one stream of fixed-size batches
     families = family_actions(task, params, grid, np.random.default_rng(seed), settings["n_random"])
     t0 = time.perf_counter()
-    family_costs, family_problems, capped = _families_stage(task, params, x0s, families, best, search_config, chunk)
+    family_costs, family_success, family_problems, capped = _families_stage(
+        task, params, x0s, families, best, search_config, chunk
+    )
     stages["families"] = time.perf_counter() - t0
     print(f"{task_id}: {sum(family_problems.values())} family problems, {stages['families']:.0f} s", flush=True)
 
@@ -294,16 +318,32 @@ def search_task(task_id: str, seed: int = 0) -> dict:
     stages["neighbours"] = time.perf_counter() - t0
     problems = {"reference rows": 3 * k, **family_problems, "neighbours": int(sum(r["problems"] for r in rounds))}
 
+    # 4. the held constants at the rows' budget (the two constant rows): the search's own solves where its
+    # settings are the rows' (the car), else solved again with the rows' budget (and offered to the best too)
+    t0 = time.perf_counter()
+    constant = constant_actions(t)[:, 0]
+    if search_config == row_config:
+        held_cost, held_success = family_costs["constant"], family_success["constant"]
+        source = "the search's constant family (its settings are the rows')"
+    else:
+        result = solve_held_actions(task, x0s, constant, row_config, chunk, params)
+        best.offer(np.repeat(np.arange(k), constant.shape[0]), result, "constant")
+        held_cost, held_success = result.cost.reshape(k, -1), result.success.reshape(k, -1)
+        source = "solved again at the rows' budget"
+        problems["constant rows"] = int(held_cost.size)
+    stages["constant rows"] = time.perf_counter() - t0
+
     reference = evaluate.ReferenceOptimum(
         task_id=task_id, points=grid.points, x0s=x0s, best=best.cost, naive=rows["naive"].cost,
         rows={name: r.cost for name, r in rows.items()},
     )  # fmt: skip
+    held_rows = constant_rows(held_cost, held_success, constant, reference, row_config.max_iter)
+    held_rows["constant_rows"]["source"] = source
     summary = lambda c: {**dataclasses.asdict(evaluate.score(c, reference)), "n_per_point": 1}  # noqa: E731
     family_scores = {
         name: {**summary(np.nanmin(np.where(np.isfinite(c), c, np.nan), axis=1)), "n_per_point": c.shape[1]}
         for name, c in family_costs.items()
     }
-    constant = constant_actions(t)[:, 0]
     held = [
         {"action": [round(float(v), 4) + 0.0 for v in constant[j]], **summary(family_costs["constant"][:, j])}
         for j in range(constant.shape[0])
@@ -315,7 +355,8 @@ def search_task(task_id: str, seed: int = 0) -> dict:
         "best": best.cost.tolist(),
         "best_family": list(best.family),
         "best_converged": best.converged.tolist(),
-        "rows": {name: _row_entry(r, reference) for name, r in rows.items()},
+        "rows": {**{name: _row_entry(r, reference) for name, r in rows.items()}, **held_rows["rows"]},
+        "constant_rows": held_rows["constant_rows"],
         "mean_best": float(best.cost.mean()),
         "families": _family_descriptions(task_id, "heading" in families, settings["n_random"], seed),
         "best_found_by": {f: int(np.sum(best.family == f)) for f in sorted(set(best.family))},
@@ -336,6 +377,184 @@ def search_task(task_id: str, seed: int = 0) -> dict:
     }
 
 
+# ---- the rows of the held constant actions --------------------------------------------------------------------
+
+BEST_CONSTANT, BEST_CONSTANT_PER_POINT = evaluate.CONSTANT_ROWS
+
+
+def constant_rows(costs, success, actions, reference: evaluate.ReferenceOptimum, max_iter: int) -> dict:
+    """The two rows of the held constant actions, from their TO costs on the grid.
+
+    With J_ij the TO cost at point i from action j held for the whole episode (a non-finite J_ij enters the means
+    with the naive cost of point i, as in ``evaluate.score``):
+      best constant            the single action j* = argmin_j mean_i J_ij (the first on a tie): row costs J_ij*;
+      best constant per point  per point i, min_j J_ij over the finite costs (the first on a tie; a point where
+                               none is finite gets action 0 and its cost). An ORACLE: it picks per point with
+                               knowledge of the results, so it is an upper bound of what a constant warm start can
+                               reach at each point, not a warm-start provider.
+
+    Args:
+      costs: [K, F], J_ij.
+      success: [K, F], iLQR's success flag of each solve.
+      actions: [F, 2], the held Gymnasium actions.
+      reference: the task's reference (its ``best`` and ``naive`` score the rows).
+      max_iter: the iLQR budget the costs were solved with (recorded in the rows; the evaluation's, for rows).
+
+    Returns:
+      {"rows": {"best constant": entry, "best constant per point": entry}, "constant_rows": summary}. An entry is
+      a reference row's (cost, success, mean_cost, best_basin_rate, gap_closed, success_rate, max_iter) plus
+      "oracle" (bool) and the held actions: "action" [2] and "constant_index" j* for the best constant, "actions"
+      [K, 2] and "constant_index" [K] per point. The summary: "actions" [F, 2] and per action its "mean_cost",
+      "best_basin_rate", "gap_closed", "success_rate" [F], and "max_iter".
+    """
+    costs, success = np.asarray(costs, float), np.asarray(success, bool)
+    actions = np.asarray(actions, np.float32)
+    k, f = costs.shape
+    if success.shape != costs.shape or actions.shape != (f, 2) or reference.best.shape != (k,):
+        raise ValueError(
+            f"costs [K, F] {costs.shape}, success {success.shape}, actions [F, 2] {actions.shape} and "
+            f"{reference.best.shape[0]} reference points do not fit"
+        )
+    scores = [evaluate.score(SimpleNamespace(cost=costs[:, j], success=success[:, j]), reference) for j in range(f)]
+    means = np.asarray([sc.mean_cost for sc in scores])
+    best_j = int(np.argmin(means))
+    per_point = np.argmin(np.where(np.isfinite(costs), costs, np.inf), axis=1)
+    at = np.arange(k)
+    return {
+        "rows": {
+            BEST_CONSTANT: {
+                **_costs_entry(costs[:, best_j], success[:, best_j], reference, max_iter),
+                "oracle": False,
+                "action": actions[best_j].tolist(),
+                "constant_index": best_j,
+            },
+            BEST_CONSTANT_PER_POINT: {
+                **_costs_entry(costs[at, per_point], success[at, per_point], reference, max_iter),
+                "oracle": True,
+                "actions": actions[per_point].tolist(),
+                "constant_index": per_point.tolist(),
+            },
+        },
+        "constant_rows": {
+            "actions": actions.tolist(),
+            "mean_cost": means.tolist(),
+            "best_basin_rate": [sc.best_basin_rate for sc in scores],
+            "gap_closed": [sc.gap_closed for sc in scores],
+            "success_rate": [sc.success_rate for sc in scores],
+            "max_iter": int(max_iter),
+        },
+    }
+
+
+def solve_held_actions(task, x0s, actions, config: ILQRConfig, chunk: int, params=None) -> evaluate.WarmStartResult:
+    """TO from each of F held actions at each of K start states.
+
+    Args:
+      task: a task with 2 actions.
+      x0s: start states [K, n].
+      actions: [F, 2] Gymnasium actions, each held for the whole episode.
+      config: the iLQR settings (the rows': ``evaluate.default_config``).
+      chunk: the largest batch of one solve (batches padded to bucket sizes, as in the search).
+      params: task params (default ``task.default_params()``).
+
+    Returns:
+      The K * F solves (no states kept), point-major: problem i * F + j is point i from action j, so
+      ``cost.reshape(K, F)`` is J_ij.
+    """
+    params = task.default_params() if params is None else params
+    x0s, actions = np.asarray(x0s, np.float32), np.asarray(actions, np.float32)
+    k, f, t = x0s.shape[0], actions.shape[0], task.horizon
+    to_control = jax.jit(jax.vmap(lambda a: functional.action_to_control(task, params, a)))
+    us = np.asarray(to_control(jnp.asarray(actions)))  # [F, m]
+    us = np.broadcast_to(us[None, :, None, :], (k, f, t, us.shape[-1])).reshape(k * f, t, -1)
+    return _solve_padded(task, x0s[np.repeat(np.arange(k), f)], us, config, chunk)
+
+
+def held_constant_rows(task_id: str, reference: evaluate.ReferenceOptimum) -> dict:
+    """The constant rows of a searched task (:func:`constant_rows`), the held constants
+    (``warm_start_families.constant_actions``) solved on its grid at the rows' budget (``evaluate.default_config``).
+
+    Args:
+      task_id: the task.
+      reference: its reference (the grid's start states, the best and naive costs that score the rows).
+
+    Returns:
+      :func:`constant_rows`'s dict; its "constant_rows" also holds "source", "problems", "seconds" and
+      "beats_best" (the points where a constant reached a cost below the stored best by more than
+      ``IMPROVE_RTOL``). The constants were among the search's warm starts, but these solves run in other batches
+      than the search's, and float32 iLQR does not repeat itself bit for bit across batches: the point masses'
+      costs agree to ~1e-5 relative, while on the car (550 iterations, sensitive) a few points end in a slightly
+      different place of the same basin, so a row may lie a little below the stored best (10 car points, by at most
+      0.008 in the committed file). The best is left as the search wrote it; R counts such a cost as in the basin.
+    """
+    t0 = time.perf_counter()
+    task = cacto_envs.make_task(task_id)
+    config = evaluate.default_config(task)
+    constant = constant_actions(task.horizon)[:, 0]
+    chunk = SEARCH.get(task_id, DEFAULT_SEARCH)["chunk"]
+    k, f = reference.x0s.shape[0], constant.shape[0]
+    result = solve_held_actions(task, reference.x0s, constant, config, chunk)
+    costs, success = result.cost.reshape(k, f), result.success.reshape(k, f)
+    out = constant_rows(costs, success, constant, reference, config.max_iter)
+    per_point = np.asarray(out["rows"][BEST_CONSTANT_PER_POINT]["cost"])
+    margin = IMPROVE_RTOL * np.maximum(1.0, np.abs(reference.best))
+    out["constant_rows"].update(
+        source="solved at the rows' budget",
+        problems=int(costs.size),
+        beats_best=int(np.sum(per_point < reference.best - margin)),
+        seconds=time.perf_counter() - t0,
+    )
+    return out
+
+
+def update_constant_rows(task_id: str, path: Path | str | None = None) -> dict:
+    """Solve a searched task's constant rows (:func:`held_constant_rows`) and merge them into its entry.
+
+    The entry's "rows" get "best constant" and "best constant per point" (replacing older ones) and its
+    "constant_rows" the summary with its own provenance; the rest of the entry (the search, its provenance) is
+    kept. The file is replaced atomically, as by :func:`merge_task`.
+
+    Args:
+      task_id: a task with an entry in the file (the search has run).
+      path: the JSON file (default ``evaluate.reference_path()``).
+
+    Returns:
+      :func:`held_constant_rows`'s dict.
+
+    Raises:
+      ValueError: the file has no entry of the task, or it is stale (``evaluate.load_reference``).
+    """
+    path = evaluate.reference_path() if path is None else Path(path)
+    reference = evaluate.load_reference(task_id, path)
+    if reference is None:
+        raise ValueError(
+            f"{path} has no entry of {task_id}: run the search first (python -m benchmarks.reference_optimum)"
+        )
+    out = held_constant_rows(task_id, reference)
+
+    def update(tasks: dict) -> None:
+        entry = tasks[task_id]
+        entry["rows"] = {**entry["rows"], **out["rows"]}
+        entry["constant_rows"] = {**out["constant_rows"], "provenance": provenance()}
+
+    _update_file(path, update)
+    return out
+
+
+# ---- the file -------------------------------------------------------------------------------------------------
+
+
+def _update_file(path: Path, update) -> Path:
+    """Read the file (or start one), apply ``update(tasks)`` to its task entries, write it back atomically."""
+    data = json.loads(path.read_text()) if path.is_file() else {}
+    data["benchmark"] = "reference_optimum"
+    data["description"] = " ".join(__doc__.split("\n\n")[0].split())
+    update(data.setdefault("tasks", {}))
+    data["tasks"] = dict(sorted(data["tasks"].items()))
+    path.parent.mkdir(parents=True, exist_ok=True)
+    return write_json(path, data)
+
+
 def merge_task(task_id: str, entry: dict, path: Path | str | None = None) -> Path:
     """Write one task's entry into the reference-optimum JSON file, keeping the other tasks' entries.
 
@@ -353,10 +572,4 @@ def merge_task(task_id: str, entry: dict, path: Path | str | None = None) -> Pat
       The path written.
     """
     path = evaluate.reference_path() if path is None else Path(path)
-    data = json.loads(path.read_text()) if path.is_file() else {}
-    data["benchmark"] = "reference_optimum"
-    data["description"] = " ".join(__doc__.split("\n\n")[0].split())
-    data.setdefault("tasks", {})[task_id] = {**entry, "provenance": provenance()}
-    data["tasks"] = dict(sorted(data["tasks"].items()))
-    path.parent.mkdir(parents=True, exist_ok=True)
-    return write_json(path, data)
+    return _update_file(path, lambda tasks: tasks.__setitem__(task_id, {**entry, "provenance": provenance()}))

@@ -74,8 +74,11 @@ class ReferenceOptimum:
       x0s: their start states [K, n].
       best: [K], the best known TO cost J_best,i.
       naive: [K], the TO cost from the naive (zero) warm start, with :func:`default_config`.
-      rows: the TO costs [K] of each reference row (``REFERENCE_ROWS``), with :func:`default_config`.
+      rows: the TO costs [K] of each reference row (``REFERENCE_ROWS``), with :func:`default_config`: the fixed
+        rows, and the constant rows where the search recorded them ("best constant per point" is an oracle).
       best_family: [K], which warm-start family found ``best`` (for the record).
+      held_actions: the held Gymnasium action [K, 2] at each point of each row that is one (the constant rows),
+        from which ``reference_warm_starts`` rebuilds their warm starts; empty for an older entry.
     """
 
     task_id: str
@@ -85,10 +88,12 @@ class ReferenceOptimum:
     naive: np.ndarray
     rows: dict[str, np.ndarray]
     best_family: tuple[str, ...] = ()
+    held_actions: dict[str, np.ndarray] = dataclasses.field(default_factory=dict)
 
     def __post_init__(self):
         k = self.points.shape[0]
-        for name, arr in [("x0s", self.x0s), ("best", self.best), ("naive", self.naive), *self.rows.items()]:
+        arrays = [("x0s", self.x0s), ("best", self.best), ("naive", self.naive), *self.rows.items()]
+        for name, arr in [*arrays, *self.held_actions.items()]:
             if arr.shape[0] != k:
                 raise ValueError(f"reference {self.task_id}: {name} has {arr.shape[0]} entries, points {k}")
 

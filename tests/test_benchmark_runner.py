@@ -114,7 +114,9 @@ def test_cells_of_a_suite():
     names = [c.name for c in cells]
     assert len(names) == len(set(names))
     # references once; every trained method once per seed
-    assert sum(c.kind == "reference" for c in cells) == 3
+    assert sum(c.kind == "reference" for c in cells) == len(suites.REFERENCE_ALGOS) == 5
+    assert set(suites.REFERENCE_ALGOS) >= {"best constant", "best constant per point"}
+    assert suites.ORACLE_ALGOS == ("best constant per point",)
     assert sum(c.algorithm == "cacto-bic" for c in cells) == 2
     assert {c.seed for c in cells if c.kind != "reference"} == {0, 1}
     reacher = run.cells_of(suites.get("reacher-standalone"), seeds=1)
@@ -212,10 +214,11 @@ def test_aggregation_medians_and_leaderboard(tmp_path):
     np.testing.assert_allclose(ppo["final"]["policy_alone_cost"], (-65.0, -60.0, -55.0))
     # one seed of three reaches R >= 0.9: fewer than half -> not reached; none beats the side push on both scores
     assert ppo["to_target_r"] == {"reached": 1, "of": 3, "wall_seconds": None, "samples": None}
-    assert ppo["to_beat_side_push"]["reached"] == 1 and ppo["to_beat_side_push"]["wall_seconds"] is None
+    assert ppo["to_beat_rows"]["reached"] == 1 and ppo["to_beat_rows"]["wall_seconds"] is None
     bic = summaries["cacto-bic"]
     assert bic["to_target_r"] == {"reached": 3, "of": 3, "wall_seconds": 40.0, "samples": 300.0}
-    assert bic["to_beat_side_push"]["wall_seconds"] == 50.0  # G 0.99 > 0.98 only at the second row
+    assert bic["to_beat_rows"]["wall_seconds"] == 50.0  # G 0.99 > 0.98 only at the second row
+    assert bic["rows_to_beat"] == ["side push"] and not bic["oracle"]
     # the best PPO row: sb3-ppo, final median R 0.7 after a median 21 s; cacto-bic gets there at 30, 40, 50 s
     assert bic["best_ppo"] == {"algorithm": "sb3-ppo", "r": 0.7, "wall_seconds": 21.0}
     assert bic["to_best_ppo_r"]["wall_seconds"] == 40.0
@@ -234,6 +237,36 @@ def test_aggregation_medians_and_leaderboard(tmp_path):
     assert aggregate.main(results, board, check=True) == 1
     paths = aggregate.plot(aggregate.load_cells(results), tmp_path / "plots")
     assert [p.name for p in paths] == ["fixture__CactoPointMass-v0.png"] and paths[0].stat().st_size > 10_000
+
+
+def test_to_beat_the_rows_means_every_provider_row_but_not_the_oracle(tmp_path):
+    """A best constant with a higher G than the side push raises the bar; an oracle row above everything does not
+    count (it is shown, marked, with the note)."""
+    results = tmp_path / "runs"
+    _write_fixture(results)
+    extra = [
+        _fixture_cell("best constant", 0, [_row(0, 0, 0.50, 0.985, -65.0)], kind="reference"),
+        _fixture_cell("best constant per point", 0, [_row(0, 0, 0.99, 0.999, -79.0)], kind="reference"),
+    ]
+    for c in extra:
+        (results / c["suite"] / f"{c['cell']}.json").write_text(json.dumps(c))
+    summaries = {s["algorithm"]: s for s in aggregate.summarize(aggregate.load_cells(results))}
+    bic = summaries["cacto-bic"]
+    assert bic["rows_to_beat"] == ["side push", "best constant"]
+    # R > 0.88 and G > max(0.98, 0.985): only the second row (G 0.99); the oracle (R 0.99) would never be beaten
+    assert bic["to_beat_rows"]["wall_seconds"] == 50.0
+    assert summaries["best constant per point"]["oracle"] and not summaries["best constant"]["oracle"]
+    text = aggregate.leaderboard(list(summaries.values()))
+    names = [line.split(" | ")[0] for line in text.splitlines() if line.startswith("| ")][1:]
+    assert names == ["| cacto-bic", "| sb3-ppo", "| best constant per point (oracle)", "| side push", "| best constant"]
+    assert aggregate.ORACLE_NOTE in text and "| to beat the rows |" in text
+    assert "'to beat the rows': R and G above each of side push, best constant." in text
+    # a stricter bar: a best constant with G 0.995 leaves cacto-bic's G 0.99 below it
+    extra[0]["curve"] = [_row(0, 0, 0.50, 0.995, -65.0)]
+    extra[0]["final"] = extra[0]["curve"][-1]
+    (results / "fixture" / f"{extra[0]['cell']}.json").write_text(json.dumps(extra[0]))
+    bic = {s["algorithm"]: s for s in aggregate.summarize(aggregate.load_cells(results))}["cacto-bic"]
+    assert bic["to_beat_rows"]["reached"] == 0
 
 
 def test_the_committed_leaderboard_is_generated_from_the_committed_results():

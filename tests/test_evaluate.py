@@ -9,7 +9,7 @@ import pytest
 from jax.tree_util import Partial
 
 import cacto_envs
-from cacto_algo import evaluate
+from cacto_algo import evaluate, reference
 from cacto_algo.evaluate import hard_region_grid
 from cacto_envs import costs, functional
 
@@ -180,8 +180,35 @@ def test_reference_warm_starts():
     expected_y = np.where(grid.points[:, 1] >= 0, 2.0, -2.0)  # y = 0 pushes up
     np.testing.assert_array_equal(side[:, :, 1], np.broadcast_to(expected_y[:, None], (k, task.horizon)))
     assert not np.any(side[:, :, 0])
+    # the constant rows hold the committed reference's actions per point ((a_x, a_y) -> 2 (a_x, a_y) here)
+    ref = evaluate.load_reference(task.id)
+    for name in evaluate.CONSTANT_ROWS:
+        expected = 2.0 * ref.held_actions[name][:, None, :]
+        np.testing.assert_allclose(rows[name], np.broadcast_to(expected, (k, task.horizon, 2)), rtol=1e-6, atol=1e-6)
+    assert len({tuple(a) for a in ref.held_actions["best constant"]}) == 1  # one action for every point
+    only = evaluate.reference_warm_starts(task, grid, rows=("side push", "best constant"))
+    assert tuple(only) == ("side push", "best constant")
+    with pytest.raises(ValueError, match="unknown reference rows"):
+        evaluate.reference_warm_starts(task, grid, rows=("sideways push",))
     with pytest.raises(ValueError, match="not a navigation task"):
         evaluate.reference_warm_starts(cacto_envs.make_task("CactoToy1D-v0"), grid)
+
+
+def test_committed_constant_rows_are_costs_at_the_evaluation_budget():
+    """Four points of the stored constant rows solved again with the evaluation's settings: the same costs."""
+    task = cacto_envs.make_task("CactoSingleIntegrator-v0")
+    ref = evaluate.load_reference(task.id)
+    grid = hard_region_grid(task)
+    sub = evaluate.EvalGrid(x0s=grid.x0s[:4], points=grid.points[:4], skipped_points=grid.skipped_points)
+    for name, us in evaluate.reference_warm_starts(task, sub, reference=ref, rows=evaluate.CONSTANT_ROWS).items():
+        result = evaluate.solve_from_warm_starts(task, sub.x0s, us)
+        np.testing.assert_allclose(result.cost, ref.rows[name][:4], rtol=1e-4, atol=1e-4, err_msg=name)
+
+
+def test_reference_row_names():
+    assert evaluate.REFERENCE_ROWS == evaluate.FIXED_ROWS + evaluate.CONSTANT_ROWS
+    assert evaluate.ORACLE_ROWS == ("best constant per point",)  # picks per point knowing the results
+    assert evaluate.PROVIDER_ROWS == ("naive", "constant push", "side push", "best constant")
 
 
 def test_committed_reference_point_mass(tmp_path):
@@ -192,8 +219,11 @@ def test_committed_reference_point_mass(tmp_path):
     np.testing.assert_array_equal(ref.points, grid.points)
     assert set(evaluate.REFERENCE_ROWS) <= set(ref.rows)
     assert np.all(ref.best <= ref.naive + 1e-6)
+    # every row's cost is at least the best known, up to float32 solves' rounding (the constant rows, solved in
+    # other batches than the search's, reach the same solutions within 1e-5 relative: IMPROVE_RTOL)
+    tol = reference.IMPROVE_RTOL * np.maximum(1.0, np.abs(ref.best))
     for name, row_costs in ref.rows.items():
-        assert np.all(ref.best <= row_costs + 1e-6), name
+        assert np.all(ref.best <= row_costs + tol), name
     rows = evaluate.reference_scores(task, ref)
     assert rows["naive"].gap_closed == 0.0 and rows["naive"].n == grid.points.shape[0]
     assert rows["side push"].best_basin_rate > rows["naive"].best_basin_rate

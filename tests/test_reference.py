@@ -156,3 +156,157 @@ def test_merge_task_keeps_other_tasks_and_writes_atomically(tmp_path, monkeypatc
     with pytest.raises(OSError, match="disk full"):
         reference.merge_task("Alpha-v0", {"x": 2}, path)
     assert path.read_text() == before and sorted(p.name for p in path.parent.iterdir()) == ["reference.json"]
+
+
+# ---- the rows of the held constant actions ---------------------------------------------------------------------
+
+
+def _tiny_reference(best, naive) -> evaluate.ReferenceOptimum:
+    k = len(best)
+    return evaluate.ReferenceOptimum(
+        task_id="Tiny-v0", points=np.stack([np.arange(k), np.zeros(k)], 1).astype(float),
+        x0s=np.zeros((k, 3), np.float32), best=np.asarray(best, float), naive=np.asarray(naive, float),
+        rows={"naive": np.asarray(naive, float)},
+    )  # fmt: skip
+
+
+def test_constant_rows_of_a_hand_made_case():
+    # 3 points, 3 held actions; action 2 is the best at point 1 but fails (NaN) at point 2
+    costs = np.array([[4.0, 1.0, 3.0], [5.0, 6.0, -2.0], [0.0, 2.0, np.nan]])
+    success = np.array([[1, 1, 1], [1, 0, 1], [1, 1, 0]], bool)
+    actions = np.array([[1.0, 0.0], [0.0, 1.0], [-1.0, 0.0]], np.float32)
+    best, naive = [1.0, -2.0, 0.0], [10.0, 10.0, 10.0]
+    out = reference.constant_rows(costs, success, actions, _tiny_reference(best, naive), max_iter=7)
+    # the means over the grid, a failed (NaN) cost counted as that point's naive cost: 3, 3, (3 - 2 + 10) / 3
+    np.testing.assert_allclose(out["constant_rows"]["mean_cost"], [3.0, 3.0, 11.0 / 3.0])
+    one = out["rows"]["best constant"]
+    assert one["constant_index"] == 0 and one["action"] == [1.0, 0.0]  # the argmin of the means (first on a tie)
+    assert one["cost"] == [4.0, 5.0, 0.0] and one["success"] == [True, True, True] and not one["oracle"]
+    assert one["mean_cost"] == pytest.approx(3.0) and one["max_iter"] == 7
+    assert one["best_basin_rate"] == pytest.approx(1 / 3)  # only point 2 (0 <= 0 + 0.5)
+    assert one["gap_closed"] == pytest.approx((10.0 - 3.0) / (10.0 - (-1.0 / 3.0)))
+    per = out["rows"]["best constant per point"]
+    assert per["constant_index"] == [1, 2, 0] and per["oracle"]  # the per-point minimum, never the NaN
+    assert per["cost"] == [1.0, -2.0, 0.0] and per["success"] == [True, True, True]
+    assert per["actions"] == [[0.0, 1.0], [-1.0, 0.0], [1.0, 0.0]]
+    assert per["best_basin_rate"] == 1.0 and per["gap_closed"] == pytest.approx(1.0)
+    assert np.all(np.asarray(per["cost"]) <= np.asarray(one["cost"]))
+    assert out["constant_rows"]["actions"] == actions.tolist() and out["constant_rows"]["max_iter"] == 7
+    np.testing.assert_allclose(out["constant_rows"]["success_rate"], [1.0, 2 / 3, 2 / 3])
+    # a point where no action has a finite cost: action 0, scored with the naive cost
+    costs[2] = np.nan
+    per = reference.constant_rows(costs, success, actions, _tiny_reference(best, naive), 7)["rows"]
+    assert per["best constant per point"]["constant_index"][2] == 0
+    with pytest.raises(ValueError, match="do not fit"):
+        reference.constant_rows(costs[:, :2], success, actions, _tiny_reference(best, naive), 7)
+
+
+def _entry_without_constant_rows(task_id: str) -> dict:
+    entry = json.loads(evaluate.reference_path().read_text())["tasks"][task_id]
+    entry["rows"] = {n: r for n, r in entry["rows"].items() if n not in evaluate.CONSTANT_ROWS}
+    entry.pop("constant_rows", None)
+    return entry
+
+
+def test_update_constant_rows_merges_into_the_searched_entry(tmp_path, monkeypatch):
+    task_id = "CactoPointMass-v0"
+    path = tmp_path / "reference.json"
+    old = _entry_without_constant_rows(task_id)
+    path.write_text(json.dumps({"benchmark": "reference_optimum", "tasks": {task_id: old, "Other-v0": {"x": 1}}}))
+    # an entry of before the constant rows loads, without them
+    ref = evaluate.load_reference(task_id, path)
+    assert tuple(ref.rows) == evaluate.FIXED_ROWS and ref.held_actions == {}
+    task = cacto_envs.make_task(task_id)
+    assert tuple(evaluate.reference_scores(task, ref)) == evaluate.FIXED_ROWS
+    grid = evaluate.hard_region_grid(task)
+    assert tuple(evaluate.reference_warm_starts(task, grid, reference=ref)) == evaluate.FIXED_ROWS
+    with pytest.raises(ValueError, match="no \\['best constant'\\] row"):
+        evaluate.reference_warm_starts(task, grid, reference=ref, rows=("best constant",))
+
+    # the solve replaced by a hand-made one: K points, F = 2 actions
+    k = len(old["points"])
+    costs = np.stack([np.asarray(old["best"]) + 1.0, np.asarray(old["best"]) + np.arange(k) % 2 * 2.0], axis=1)
+    actions = np.array([[1.0, 0.0], [0.0, -0.5]], np.float32)
+
+    def fake(tid, refer):
+        assert tid == task_id and refer.best.shape == (k,)
+        out = reference.constant_rows(costs, np.ones((k, 2), bool), actions, refer, 177)
+        out["constant_rows"].update(source="test", problems=2 * k, beats_best=0, seconds=0.0)
+        return out
+
+    monkeypatch.setattr(reference, "held_constant_rows", fake)
+    out = reference.update_constant_rows(task_id, path)
+    data = json.loads(path.read_text())
+    assert data["tasks"]["Other-v0"] == {"x": 1}
+    entry = data["tasks"][task_id]
+    assert entry["provenance"] == old["provenance"] and entry["best"] == old["best"]  # the search is kept
+    assert list(entry["rows"]) == [*evaluate.FIXED_ROWS, *evaluate.CONSTANT_ROWS]
+    assert entry["rows"]["best constant"] == json.loads(json.dumps(out["rows"]["best constant"]))
+    assert entry["constant_rows"]["source"] == "test" and "provenance" in entry["constant_rows"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["reference.json"]  # written atomically, nothing left
+    # ... and they load as rows, with the held actions their warm starts are rebuilt from
+    ref = evaluate.load_reference(task_id, path)
+    assert tuple(evaluate.reference_scores(task, ref)) == evaluate.REFERENCE_ROWS
+    best_j = int(np.argmin(costs.mean(axis=0)))
+    np.testing.assert_array_equal(ref.held_actions["best constant"], np.broadcast_to(actions[best_j], (k, 2)))
+    np.testing.assert_array_equal(ref.held_actions["best constant per point"], actions[np.argmin(costs, axis=1)])
+    rows = evaluate.reference_warm_starts(task, grid, reference=ref)
+    assert tuple(rows) == evaluate.REFERENCE_ROWS
+    u_max = np.asarray(rows["constant push"])[0, 0, 1]  # (0, 1) -> (0, u_max): the point mass maps linearly
+    expected = u_max * actions[np.argmin(costs, axis=1)]
+    np.testing.assert_allclose(
+        rows["best constant per point"], np.broadcast_to(expected[:, None], (k, task.horizon, 2))
+    )
+    sub = evaluate.EvalGrid(x0s=grid.x0s[5:9], points=grid.points[5:9], skipped_points=grid.skipped_points)
+    np.testing.assert_allclose(evaluate.reference_warm_starts(task, sub, reference=ref)["best constant per point"],
+                               rows["best constant per point"][5:9])  # fmt: skip
+    off = _shifted(sub, 100.0)
+    with pytest.raises(ValueError, match="not in the reference"):
+        evaluate.reference_warm_starts(task, off, reference=ref)
+    # no searched entry: a clear error
+    with pytest.raises(ValueError, match="no entry"):
+        reference.update_constant_rows("CactoSingleIntegrator-v0", path)
+
+
+def _shifted(grid: evaluate.EvalGrid, shift: float) -> evaluate.EvalGrid:
+    return evaluate.EvalGrid(x0s=grid.x0s, points=grid.points + shift, skipped_points=grid.skipped_points)
+
+
+#: the tasks whose committed reference optimum holds the constant rows
+CONSTANT_ROW_TASKS = ("CactoPointMass-v0", "CactoSingleIntegrator-v0", "CactoDubinsCar-v0")
+
+
+@pytest.mark.parametrize("task_id", CONSTANT_ROW_TASKS)
+def test_committed_constant_rows_are_consistent(task_id):
+    entry = json.loads(evaluate.reference_path().read_text())["tasks"][task_id]
+    rows, held = entry["rows"], entry["constant_rows"]
+    one, per = rows["best constant"], rows["best constant per point"]
+    budget = entry["config"]["rows_max_iter"]
+    assert one["max_iter"] == per["max_iter"] == held["max_iter"] == budget == rows["naive"]["max_iter"]
+    assert not one["oracle"] and per["oracle"]
+    assert len(held["actions"]) == len(held["mean_cost"]) == 32
+    np.testing.assert_allclose(held["actions"], constant_actions(1)[:, 0], atol=1e-7)
+    # the best constant: the action of the lowest mean; the per-point oracle: pointwise at most any constant
+    assert one["mean_cost"] == pytest.approx(min(held["mean_cost"]), abs=1e-9)
+    assert held["actions"][one["constant_index"]] == one["action"]
+    one_cost, per_cost, best = (np.asarray(c, float) for c in (one["cost"], per["cost"], entry["best"]))
+    assert np.all(per_cost <= one_cost) and per["mean_cost"] <= one["mean_cost"]
+    # the constants were among the search's warm starts: the best is below every constant's cost up to float32
+    # iLQR's batch-to-batch differences (reference.held_constant_rows), far inside R's basin tolerance
+    assert np.all(best <= per_cost + np.maximum(1e-3 * np.abs(best), 0.01))
+    margin = reference.IMPROVE_RTOL * np.maximum(1.0, np.abs(best))
+    assert held["beats_best"] == int(np.sum(per_cost < best - margin))
+    assert [held["actions"][j] for j in per["constant_index"]] == per["actions"]
+    assert per["best_basin_rate"] >= one["best_basin_rate"] and per["gap_closed"] >= one["gap_closed"]
+    ref = evaluate.load_reference(task_id)
+    scores = evaluate.reference_scores(cacto_envs.make_task(task_id), ref)
+    assert tuple(scores) == evaluate.REFERENCE_ROWS
+    assert scores["best constant"].mean_cost == pytest.approx(one["mean_cost"])
+    if entry["config"]["search_max_iter"] == budget:
+        # (the car) the search solved the constants at the rows' budget already: its score of each held action
+        # agrees with the rows' solves up to float32 iLQR's batch-to-batch differences (a few points of 112 ending
+        # elsewhere: up to 0.5 in the mean), and it picks the same best constant
+        searched = {tuple(c["action"]): c["mean_cost"] for c in entry["constant_actions"]}
+        means = [searched[tuple(round(v, 4) + 0.0 for v in action)] for action in held["actions"]]
+        np.testing.assert_allclose(held["mean_cost"], means, atol=1.0)
+        assert int(np.argmin(means)) == one["constant_index"]
