@@ -310,3 +310,23 @@ def test_committed_constant_rows_are_consistent(task_id):
         means = [searched[tuple(round(v, 4) + 0.0 for v in action)] for action in held["actions"]]
         np.testing.assert_allclose(held["mean_cost"], means, atol=1.0)
         assert int(np.argmin(means)) == one["constant_index"]
+
+
+@pytest.mark.slow  # ~20-40 s of iLQR compiles: the search's stages on 3 grid points
+def test_search_task_of_a_tiny_grid_records_the_constant_rows(monkeypatch):
+    task_id = "CactoSingleIntegrator-v0"
+    full = evaluate.hard_region_grid
+    tiny = lambda task, params=None: (lambda g: evaluate.EvalGrid(g.x0s[:3], g.points[:3], g.skipped_points))(  # noqa: E731
+        full(task, params)
+    )
+    monkeypatch.setattr(evaluate, "hard_region_grid", tiny)
+    monkeypatch.setattr(reference, "family_actions", lambda *a, **k: {"constant": family_actions(*a, **k)["constant"]})
+    monkeypatch.setattr(reference, "NEIGHBOUR_ROUNDS", 0)
+    entry = reference.search_task(task_id)
+    rows, held = entry["rows"], entry["constant_rows"]
+    assert list(rows) == list(evaluate.REFERENCE_ROWS)
+    assert held["source"] == "solved again at the rows' budget"  # the search cap is 4x the rows' here
+    assert entry["problems"]["constant rows"] == 3 * 32 and held["max_iter"] == entry["config"]["rows_max_iter"]
+    one, per = np.asarray(rows["best constant"]["cost"]), np.asarray(rows["best constant per point"]["cost"])
+    assert np.all(per <= one) and np.all(np.asarray(entry["best"]) <= per)  # offered to the best as well
+    assert rows["best constant"]["mean_cost"] == pytest.approx(min(held["mean_cost"]))
