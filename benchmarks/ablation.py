@@ -47,6 +47,9 @@ VARIANTS: dict[str, dict] = {
     "imitation-1": {"actor_imitation_weight": 1.0},
     "keep-capped": {"to_keep_capped": True},
     "batch-512": {"batch_size": 512},
+    "batch-512-mc": {"batch_size": 512, "td_n": 1_000_000},
+    "batch-512-uniform": {"batch_size": 512, "start_sampling": "uniform"},
+    "batch-512-mc-capped": {"batch_size": 512, "td_n": 1_000_000, "to_keep_capped": True},
     "imitation-batch-512": {"actor_imitation_weight": 10.0, "batch_size": 512},
     "no-best": {"keep_best": False},
     "guided-no-explore-first": {**GUIDED, "to_explore_first": False},
@@ -178,8 +181,19 @@ def main(argv=None) -> int:
     parser.add_argument("--seeds", nargs="+", type=int, default=[0])
     parser.add_argument("--minutes", type=float, default=15.0)
     parser.add_argument("--cores", type=int, nargs="+", default=None, help="pin each cell to these cores")
+    parser.add_argument(
+        "--import",
+        dest="imports",
+        nargs="*",
+        default=[],
+        help="modules to import first (a third party's tasks register themselves), e.g. tests.thirdparty.pendulum",
+    )
     parser.add_argument("--cell", nargs=3, metavar=("TASK", "VARIANT", "SEED"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
+    import importlib
+
+    for module in args.imports:
+        importlib.import_module(module)
     if args.cell:  # the subprocess of one cell
         task_id, variant, seed = args.cell[0], args.cell[1], int(args.cell[2])
         cells.write_json(
@@ -191,6 +205,8 @@ def main(argv=None) -> int:
         for variant in args.variants:
             path = _cell_path(args.task, variant, seed, args.minutes)
             argv_cell = ["--cell", args.task, variant, str(seed), "--minutes", str(args.minutes)]
+            if args.imports:
+                argv_cell += ["--import", *args.imports]
             cell = cells.run_isolated(path, "benchmarks.ablation", argv_cell, tuple(args.cores) if args.cores else None)
             f, b = cell["final"] or {}, cell["best"] or {}
             print(
