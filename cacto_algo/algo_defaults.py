@@ -46,8 +46,9 @@ _PLANNER = TaskDefaults(
 TASK_DEFAULTS: dict[str, TaskDefaults] = {
     # to_budget "naive": the p99 iLQR budget in every TO phase (why: docs/algorithm.md)
     "CactoSingleIntegrator-v0": TaskDefaults(200, 25_000, 25, 2048, 2**16, to_budget="naive"),
-    # td_n 200 = T (the authors' code: 50): Monte-Carlo targets, no bootstrap (why: docs/algorithm.md)
-    "CactoPointMass-v0": TaskDefaults(300, 30_000, 200, 2048, 2**17),
+    # td_n 200 = T (the authors' code: 50): Monte-Carlo targets, no bootstrap; batch 512 (the authors': 2048): 4x the
+    # steps of a CPU minute (why both: docs/algorithm.md)
+    "CactoPointMass-v0": TaskDefaults(300, 30_000, 200, 512, 2**17),
     "CactoDubinsCar-v0": TaskDefaults(500, 200_000, 50, 2048, 2**16, actor_weight_decay=1e-2),
     "CactoManipulator-v0": TaskDefaults(550, 330_000, 50, 1024, 2**17),
     "CactoReacher-v0": TaskDefaults(250, 150_000, 62, 2048, 2**17),
@@ -72,7 +73,8 @@ def derived_defaults(state_dim: int, control_dim: int, horizon: int) -> TaskDefa
                       (single integrator 200 for n + m = 5, point mass 300 for 7, car 500 for 8: 40-62 each);
       td_n            T: Monte-Carlo targets (the point mass's measurement: TD(n < T) bootstraps through a
                       target critic that trails for the first ~1000 updates and biases short runs toward 0);
-      batch_size      2048 (the navigation rows');
+      batch_size      512: a step's cost on a CPU is proportional to the batch, and on the point mass 512 did
+                      better than the authors' 2048 in the same time (docs/algorithm.md, "The update batch");
       buffer_size     the power of two >= N (T + 1), in [2^15, 2^18]: the first phase's samples fit;
       total_updates   100 N (single integrator 25 000 for N = 200, point mass 30 000 for N = 300): with a
                       time budget (``max_minutes``) the time is the budget, this only its ceiling.
@@ -83,7 +85,7 @@ def derived_defaults(state_dim: int, control_dim: int, horizon: int) -> TaskDefa
     n = int(min(1000, max(100, 50 * (state_dim + control_dim))))
     samples = n * (horizon + 1)
     buffer = int(min(2**18, max(2**15, 1 << (samples - 1).bit_length())))
-    return TaskDefaults(n, 100 * n, horizon, 2048, buffer)
+    return TaskDefaults(n, 100 * n, horizon, 512, buffer)
 
 
 def task_defaults(task_id: str, task=None) -> TaskDefaults:

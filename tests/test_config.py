@@ -24,7 +24,13 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_every_flat_name_has_one_section():
     names = [f for cls in SECTIONS.values() for f in cls.__dataclass_fields__]
     assert len(names) == len(set(names)) == len(FIELD_SECTIONS)
-    assert set(RunConfig.__dataclass_fields__) == {"total_updates", "max_minutes", "eval_every", "keep_checkpoints"}
+    assert set(RunConfig.__dataclass_fields__) == {
+        "total_updates",
+        "max_minutes",
+        "eval_every",
+        "keep_checkpoints",
+        "keep_best",
+    }
     assert {"network", "batch_size", "critic_loss", "std_critic", "target_rate"} <= set(
         UpdateConfig.__dataclass_fields__
     )
@@ -126,7 +132,7 @@ def test_derived_defaults_follow_the_rules_and_check_their_inputs():
     from cacto_algo import algo_defaults
 
     pm = algo_defaults.derived_defaults(5, 2, 200)  # a point mass's dimensions and horizon
-    assert (pm.to_problems, pm.total_updates, pm.td_n, pm.batch_size, pm.buffer_size) == (350, 35_000, 200, 2048, 2**17)
+    assert (pm.to_problems, pm.total_updates, pm.td_n, pm.batch_size, pm.buffer_size) == (350, 35_000, 200, 512, 2**17)
     assert algo_defaults.derived_defaults(40, 20, 10).to_problems == 1000  # clipped above
     assert algo_defaults.derived_defaults(1, 1, 5).to_problems == 100  # and below
     assert algo_defaults.derived_defaults(1, 1, 5).buffer_size == 2**15

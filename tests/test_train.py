@@ -252,12 +252,12 @@ def test_presets_and_per_task_table():
     plain = CactoConfig.for_task(TASK_ID, "cacto")
     assert (sl.algo, sl.network.critic_activation, sl.critic_loss) == ("cacto-sl", "siren", "sobolev")
     assert (plain.algo, plain.network.critic_activation, plain.critic_loss) == ("cacto", "relu", "value")
-    for cfg in (sl, plain):  # the point-mass row of the authors' code, but Monte-Carlo targets (td_n = T = 200)
+    for cfg in (sl, plain):  # the point-mass row of the authors' code, but TD(T = 200) and batch 512 (a CPU's)
         assert (cfg.to_problems, cfg.total_updates, cfg.td_n, cfg.batch_size, cfg.buffer_size) == (
             300,
             30_000,
             200,
-            2048,
+            512,
             2**17,
         )
         assert (cfg.actor_lr, cfg.critic_lr, cfg.actor_weight_decay, cfg.critic_weight_decay) == (
@@ -290,7 +290,7 @@ def test_presets_and_per_task_table():
     # buffer; an id that is not registered gets the generic row
     derived = CactoConfig.for_task(THIRD_PARTY_ID)
     assert (derived.to_problems, derived.total_updates, derived.td_n) == (200, 20_000, 60)
-    assert (derived.batch_size, derived.buffer_size) == (2048, 2**15)
+    assert (derived.batch_size, derived.buffer_size) == (512, 2**15)
     assert derived == CactoConfig.for_task("Unregistered-v0", task=cacto_envs.make_task(THIRD_PARTY_ID))
     generic = CactoConfig.for_task("Unregistered-v0")
     assert (generic.to_problems, generic.total_updates, generic.td_n) == (200, 20_000, 25)
