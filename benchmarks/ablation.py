@@ -10,7 +10,9 @@ a finished cell is stored in ``out/ablation/cells/`` and never run again. Per ce
 capped / dropped solves and the share of actor warm starts that beat the naive one), and the final scores of both
 the newest actor and the best one on the validation set (``cacto_algo.selection``). Writes
 benchmarks/results/ablation_<task>_cpu.json with every cell and per variant the median and range of the final
-scores over seeds, next to the task's no-learning rows.
+scores over seeds, next to the task's no-learning rows. A variant is a set of overrides of the task's defaults at
+the cell's commit (its ``provenance``; newer cells also store the resolved ``config``): the point mass's
+"defaults" cells before commit 4c49cf9 ran its old batch of 2048, the same config as "batch-2048" now.
 """
 
 from __future__ import annotations
@@ -47,6 +49,7 @@ VARIANTS: dict[str, dict] = {
     "imitation-1": {"actor_imitation_weight": 1.0},
     "keep-capped": {"to_keep_capped": True},
     "batch-512": {"batch_size": 512},
+    "batch-2048": {"batch_size": 2048},
     "batch-512-mc": {"batch_size": 512, "td_n": 1_000_000},
     "batch-512-uniform": {"batch_size": 512, "start_sampling": "uniform"},
     "batch-512-mc-capped": {"batch_size": 512, "td_n": 1_000_000, "to_keep_capped": True},
@@ -146,6 +149,7 @@ def run_cell(task_id: str, variant: str, seed: int, minutes: float) -> dict:
         "seed": seed,
         "minutes": minutes,
         "overrides": {k: list(v) if isinstance(v, tuple) else v for k, v in overrides.items()},
+        "config": config.to_dict(),  # the resolved config (a variant's defaults are those of its commit)
         "curve": curve,
         "diagnostics": diag,
         "final": curve[-1] if curve else None,
