@@ -1,0 +1,59 @@
+"""benchmarks/ablation.py without training: every variant is a valid config of every navigation task, the summary
+is the median and range over seeds, and the third party's copy is registered once and gets the derived row."""
+
+import dataclasses
+
+import pytest
+
+import cacto_envs
+from benchmarks import ablation
+from cacto_algo import algo_defaults
+from cacto_algo.config import CactoConfig
+
+
+@pytest.mark.parametrize("task_id", ["CactoPointMass-v0", "CactoDubinsCar-v0"])
+def test_every_variant_is_a_valid_config(task_id):
+    horizon = cacto_envs.make_task(task_id).horizon
+    for name, overrides in ablation.VARIANTS.items():
+        overrides = dict(overrides)
+        if "td_n" in overrides:
+            overrides["td_n"] = min(overrides["td_n"], horizon)
+        config = CactoConfig.for_task(task_id, max_minutes=5.0, **overrides)
+        for key, value in overrides.items():
+            assert getattr(config, key) == value, (name, key)
+
+
+def test_the_guided_ablations_drop_one_option_each():
+    for name, overrides in ablation.VARIANTS.items():
+        if name.startswith("guided-no-") and name != "guided-no-explore-first":
+            assert len(set(ablation.GUIDED) - set(overrides)) == 1, name
+
+
+def test_summary_is_the_median_and_range_over_seeds():
+    def cell(variant, seed, r, g, best_r=None):
+        final = {"best_basin_rate": r, "gap_closed": g, "mean_cost": -r}
+        best = None if best_r is None else {"best_basin_rate": best_r, "gap_closed": g, "mean_cost": -best_r}
+        return {"variant": variant, "seed": seed, "final": final, "best": best}
+
+    cells = [
+        cell("a", 0, 0.5, 0.9, 0.6),
+        cell("a", 1, 0.7, 0.8, 0.7),
+        cell("a", 2, 0.6, 0.95, 0.9),
+        cell("b", 0, 0.1, 0.2),
+    ]
+    out = ablation.summary(cells)
+    assert out["a"]["seeds"] == [0, 1, 2] and out["b"]["seeds"] == [0]
+    assert out["a"]["final_best_basin_rate"] == {"median": 0.6, "min": 0.5, "max": 0.7}
+    assert out["a"]["best_best_basin_rate"] == {"median": 0.7, "min": 0.6, "max": 0.9}
+    assert out["a"]["final_gap_closed"]["median"] == 0.9
+    assert "best_best_basin_rate" not in out["b"]  # no best policy in that cell
+
+
+def test_the_third_party_copy_is_registered_once_and_gets_the_derived_row():
+    copy = ablation.third_party_copy("CactoPointMass-v0")
+    again = ablation.third_party_copy("CactoPointMass-v0")
+    assert copy.id == again.id == "ThirdPartyCopyOfCactoPointMass-v0" and copy.id in cacto_envs.list_tasks()
+    assert dataclasses.replace(copy, id="CactoPointMass-v0") == cacto_envs.make_task("CactoPointMass-v0")
+    config = CactoConfig.for_task(copy.id)
+    row = algo_defaults.derived_defaults(copy.state_dim, copy.control_dim, copy.horizon)
+    assert (config.to_problems, config.td_n, config.batch_size) == (row.to_problems, row.td_n, row.batch_size)
