@@ -5,7 +5,9 @@
 
 Each cell (task, variant, seed, minutes) is one ``cacto_algo.train`` run in a fresh subprocess (``benchmarks.cells``)
 of ``CactoConfig.for_task(task, **VARIANTS[variant])`` with a wall-time budget, evaluated after every iteration;
-a finished cell is stored in ``out/ablation/cells/`` and never run again. Per cell it keeps the evaluation curve
+a finished cell is stored in ``out/ablation/cells/`` and never run again, an interrupted one resumes from its
+run directory (``out/ablation/runs/``; a copy of a shorter cell's run directory under a longer budget's name
+continues that run to the longer budget). Per cell it keeps the evaluation curve
 (``cells.eval_curve``), the held-out diagnostics of every iteration (``cacto_algo.diagnostics``, the phase's
 capped / dropped solves and the share of actor warm starts that beat the naive one), and the final scores of both
 the newest actor and the best one on the validation set (``cacto_algo.selection``). Writes
@@ -131,7 +133,8 @@ def run_cell(task_id: str, variant: str, seed: int, minutes: float) -> dict:
             overrides["td_n"] = min(overrides["td_n"], task.horizon)
         config = CactoConfig.for_task(task_id, max_minutes=minutes, **overrides)
     run_dir = Path("out/ablation/runs") / f"{task_id}-{variant}-s{seed}-{minutes:g}min"
-    result = training.train(trained, config, seed=seed, run_dir=run_dir, progress=False)
+    # an interrupted cell (or a longer budget's copy of a shorter cell's run directory) resumes where it stopped
+    result = training.train(trained, config, seed=seed, run_dir=run_dir, resume=True, progress=False)
     evalset = training.evaluation_set(task, params)
     best = None
     if result.best is not None:
