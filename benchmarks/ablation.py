@@ -11,9 +11,9 @@ continues that run to the longer budget). Per cell it keeps the evaluation curve
 (``cells.eval_curve``), the held-out diagnostics of every iteration (``cacto_algo.diagnostics``, the phase's
 capped / dropped solves and the share of actor warm starts that beat the naive one), and the final scores of both
 the newest actor and the best one on the validation set (``cacto_algo.selection``). Writes
-benchmarks/results/ablation_<task>_cpu.json with every cell and per variant the median and range of the final
-scores over seeds, next to the task's no-learning rows. A variant is a set of overrides of the task's defaults at
-the cell's commit (its ``provenance``; newer cells also store the resolved ``config``): the point mass's
+benchmarks/results/ablation_<task>_<minutes>min_cpu.json with every stored cell of that task and budget and per
+variant the median and range of the final scores over seeds, next to the task's no-learning rows. A variant is a
+set of overrides of the task's defaults at the cell's commit (its ``provenance``; newer cells also store the resolved ``config``): the point mass's
 "defaults" cells before commit 4c49cf9 ran its old batch of 2048, the same config as "batch-2048" now.
 """
 
@@ -231,7 +231,7 @@ def main(argv=None) -> int:
                 "rows": done[0]["rows"],
                 "cells": done,
             }
-            cells.write_json(RESULTS / f"ablation_{args.task}_cpu.json", out)
+            cells.write_json(RESULTS / f"ablation_{args.task}_{args.minutes:g}min_cpu.json", out)
     print(json.dumps(summary(done), indent=1))
     return 0
 
