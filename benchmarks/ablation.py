@@ -13,8 +13,9 @@ capped / dropped solves and the share of actor warm starts that beat the naive o
 the newest actor and the best one on the validation set (``cacto_algo.selection``). Writes
 benchmarks/results/ablation_<task>_<minutes>min_cpu.json with every stored cell of that task and budget and per
 variant the median and range of the final scores over seeds, next to the task's no-learning rows. A variant is a
-set of overrides of the task's defaults at the cell's commit (its ``provenance``; newer cells also store the resolved ``config``): the point mass's
-"defaults" cells before commit 4c49cf9 ran its old batch of 2048, the same config as "batch-2048" now.
+set of overrides of the task's defaults at the cell's commit (its ``provenance``; newer cells also store the
+resolved ``config``): the point mass's "defaults" cells before commit 4c49cf9 ran its old batch of 2048, the same
+config as "batch-2048" now.
 """
 
 from __future__ import annotations
