@@ -248,6 +248,7 @@ def test_a_run_keeps_its_best_policy_and_says_which_it_is(guided_run):
         r.policy("newest")
 
 
+@pytest.mark.slow
 def test_a_resumed_run_has_the_straight_runs_best_policy(guided_run, tmp_path):
     first = training.train(
         "CactoToy1D-v0", TINY.replace(total_updates=20), seed=0, run_dir=tmp_path / "r", progress=False
@@ -258,6 +259,7 @@ def test_a_resumed_run_has_the_straight_runs_best_policy(guided_run, tmp_path):
     assert resumed.best.validation_cost == pytest.approx(guided_run.best.validation_cost)
 
 
+@pytest.mark.slow
 def test_keep_best_off_writes_no_best_policy(tmp_path):
     r = training.train(
         "CactoToy1D-v0", TINY.replace(total_updates=20, keep_best=False), seed=0, run_dir=tmp_path / "r", progress=False
