@@ -88,9 +88,9 @@ def test_open_run(tmp_path):
 
 def test_the_resume_rule_lets_the_run_section_change_and_nothing_else():
     saved = json.loads(json.dumps(_header()))
-    assert set(run.RESUMABLE_FIELDS) == {"total_updates", "max_minutes", "eval_every", "keep_checkpoints"}
+    assert set(run.RESUMABLE_FIELDS) == {"total_updates", "max_minutes", "eval_every", "keep_checkpoints", "keep_best"}
     run.check_resume(saved, TASK_ID, 0, CONFIG.replace(total_updates=1, max_minutes=2.0, eval_every=3))
-    run.check_resume(saved, TASK_ID, 0, CONFIG.replace(keep_checkpoints=5))
+    run.check_resume(saved, TASK_ID, 0, CONFIG.replace(keep_checkpoints=5, keep_best=not CONFIG.keep_best))
     with pytest.raises(ValueError, match=r"differs in td_n, batch_size"):
         run.check_resume(saved, TASK_ID, 0, CONFIG.replace(batch_size=32, td_n=3))
     with pytest.raises(ValueError, match="network"):
