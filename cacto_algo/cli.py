@@ -138,7 +138,9 @@ def _train_config(args: argparse.Namespace, task, out: Path, resuming: bool):
 
 def _evaluation_kind(task) -> str:
     """What ``train.evaluation_set`` evaluates on, in words (the same rule)."""
-    planar = getattr(task, "navigation", False) and hasattr(task, "rest_state_at") and task.control_dim == 2
+    from cacto_algo import evaluate
+
+    planar = evaluate.has_hard_region_grid(task)
     return "Hard Region grid" if planar else "sampled start states"
 
 
@@ -270,18 +272,16 @@ def _cmd_train(args: argparse.Namespace) -> int:
         print(f"\ncacto: interrupted; the last checkpoint is in {out}: continue with --resume", file=sys.stderr)
         return 130
     params = task.default_params()
-    rows, policy_solution = result.final_eval, None
+    rows, policy_solution, evalset = result.final_eval, None, None
     if not rows:  # no evaluation in the metrics (a run resumed at its budget from old files): evaluate now
-        rows, policy_solution = training.evaluate_policy(
-            task, params, config, result.state.nets, training.evaluation_set(task, params)
-        )
+        evalset = training.evaluation_set(task, params)
+        rows, policy_solution = training.evaluate_policy(task, params, config, result.state.nets, evalset)
     kind = _evaluation_kind(task)
     if result.best is not None and result.best.iteration != result.progress.iteration:  # a user gets the best
         rows = {**rows, "policy": dict(rows["policy"])}
         rows["policy"]["which"] = _which(result, "last")
-        best_rows, policy_solution = training.evaluate_actor(
-            task, params, config, result.policy("best"), training.evaluation_set(task, params)
-        )
+        evalset = training.evaluation_set(task, params) if evalset is None else evalset
+        best_rows, policy_solution = training.evaluate_actor(task, params, config, result.policy("best"), evalset)
         rows = {
             "policy": {**best_rows["policy"], "which": _which(result, "best")},
             "newest policy": rows["policy"],

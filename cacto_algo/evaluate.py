@@ -83,6 +83,19 @@ class EvalGrid:
         return int(self.skipped_points.shape[0])
 
 
+def has_hard_region_grid(task: Task) -> bool:
+    """Whether the protocol evaluates ``task`` on the Hard Region grid: a navigation task with ``rest_state_at``
+    and 2-D controls (the others are evaluated on :func:`sampled_start_states`)."""
+    return bool(getattr(task, "navigation", False) and hasattr(task, "rest_state_at") and task.control_dim == 2)
+
+
+def sampled_start_states(task: Task, params: Params, count: int, seed: int) -> np.ndarray:
+    """``count`` start states [count, n] from ``task.sample_initial_state``, one key each split from ``seed``: the
+    evaluation set (seed 0) and the validation set (seed 1) of a task without a grid."""
+    keys = jax.random.split(jax.random.PRNGKey(seed), count)
+    return np.asarray(jax.vmap(lambda k: task.sample_initial_state(k, params))(keys))
+
+
 def hard_region_grid(
     task: Task, params: Params | None = None, seed: int = 0, atol: float = 1e-3, offset: float = 0.0
 ) -> EvalGrid:

@@ -20,7 +20,6 @@ import dataclasses
 import os
 from pathlib import Path
 
-import jax
 import numpy as np
 
 from cacto_algo import checkpoint, evaluate
@@ -35,12 +34,11 @@ BEST_DIR = "best"
 def validation_set(task: Task, params: Params, count: int = VALIDATION_STATES) -> np.ndarray:
     """The validation start states [K, n] of a task (see the module docstring); ``count``: how many a task without
     a grid draws."""
-    if getattr(task, "navigation", False) and hasattr(task, "rest_state_at") and task.control_dim == 2:
+    if evaluate.has_hard_region_grid(task):
         grid = evaluate.hard_region_grid(task, params, seed=1, offset=0.5)
         columns = np.round(grid.points[:, 0] - 0.5).astype(int) % 2 == 0
         return np.asarray(grid.x0s[columns])
-    keys = jax.random.split(jax.random.PRNGKey(1), count)
-    return np.asarray(jax.vmap(lambda k: task.sample_initial_state(k, params))(keys))
+    return evaluate.sampled_start_states(task, params, count, seed=1)
 
 
 def validation_cost(task: Task, params: Params, policy, x0s, compact: bool = False) -> float:

@@ -126,14 +126,13 @@ def init_state(task: Task, params: Params, config: CactoConfig, seed: int) -> Tr
 
 def evaluation_set(task: Task, params: Params) -> EvalSet:
     """The protocol's evaluation set of a task (see the module docstring), with its reference rows."""
-    if getattr(task, "navigation", False) and hasattr(task, "rest_state_at") and task.control_dim == 2:
+    if evaluate.has_hard_region_grid(task):
         grid = evaluate.hard_region_grid(task, params)
         reference = evaluate.load_reference(task.id)
         rows = evaluate.reference_scores(task, reference)
         naive_costs = None if reference is None else np.asarray(reference.naive)
         return EvalSet(grid.x0s, reference, rows, "hard region grid", naive_costs)
-    keys = jax.random.split(jax.random.PRNGKey(0), GENERIC_EVAL_STATES)
-    x0s = np.asarray(jax.vmap(lambda k: task.sample_initial_state(k, params))(keys))
+    x0s = evaluate.sampled_start_states(task, params, GENERIC_EVAL_STATES, seed=0)
     naive_result = evaluate.solve_from_warm_starts(task, x0s, None, params)
     naive = evaluate.score(naive_result, None)
     return EvalSet(x0s, None, {"naive": naive}, "sampled start states", np.asarray(naive_result.cost))
