@@ -204,6 +204,9 @@ class PhaseConfig:
       start_source: where the candidates after the first iteration come from: "distribution"
         (``task.sample_initial_state``) or "actor" (the states the actor's rollouts visit,
         ``sampling.actor_visited_states``; why this default: docs/algorithm.md).
+      start_rest_fraction: the share of start states (and of a biased draw's candidates) replaced by the state at
+        rest at the same point (``sampling.rest_mixture``; navigation tasks only): the evaluation protocol starts
+        at rest (why this default: docs/algorithm.md).
       td_n: n of the TD(n) targets; n >= T (the horizon) gives Monte-Carlo targets.
       buffer_size: replay-buffer capacity in samples (a ring; each TO solution gives T + 1 samples).
       chunk: gradient steps per compiled ``lax.scan`` call (speed only: the loop checks the time between calls).
@@ -221,6 +224,7 @@ class PhaseConfig:
     start_sampling: str = "biased"
     oversampling: int = 10
     start_source: str = "distribution"
+    start_rest_fraction: float = 0.0
     td_n: int = 50
     buffer_size: int = 2**17
     chunk: int = 500
@@ -232,6 +236,9 @@ class PhaseConfig:
         if not (isinstance(self.reduced_fraction, (int, float)) and 0 < self.reduced_fraction <= 1):
             raise ValueError(f"reduced_fraction must be in (0, 1], got {self.reduced_fraction!r}")
         _check_positive_ints(self, ("to_problems", "oversampling", "td_n", "buffer_size", "chunk"))
+        rest = self.start_rest_fraction
+        if isinstance(rest, bool) or not isinstance(rest, (int, float)) or not 0 <= rest <= 1:
+            raise ValueError(f"start_rest_fraction must be in [0, 1], got {rest!r}")
         if not isinstance(self.to_explore, int) or isinstance(self.to_explore, bool) or self.to_explore < 0:
             raise ValueError(f"to_explore must be a non-negative int, got {self.to_explore!r}")
         schedule = tuple(int(k) for k in self.updates_schedule)

@@ -206,16 +206,24 @@ def start_states(
     draw their candidates from ``config.start_source``: the distribution, or ("actor") the states the actor's
     rollouts ``actor_controls`` (start states [B, n] -> controls [B, T, m]) visit
     (``sampling.actor_visited_states``); then uniform sampling keeps N_i of them, biased sampling the N_i
-    highest-variance feasible ones by ``log_variance`` (states [M, n] -> s [M]; the std-critic's).
+    highest-variance feasible ones by ``log_variance`` (states [M, n] -> s [M]; the std-critic's). With
+    ``config.start_rest_fraction`` > 0 every phase's start states (the candidates of a draw) pass through
+    ``sampling.rest_mixture``.
     """
     n = config.problems_at(iteration)
+    fraction = config.start_rest_fraction
+    k_rest = jax.random.fold_in(key, 2)  # the base draw keeps its key: the rest mixture changes no other state
     if iteration == 0:
-        return sampling.uniform_start_states(task, params, key, n), None
+        x0s = sampling.uniform_start_states(task, params, key, n)
+        return sampling.rest_mixture(task, params, k_rest, x0s, fraction), None
     draw = None
     if config.start_source == "actor":
         if actor_controls is None:
             raise ValueError("start_source='actor' needs the actor's rollout (actor_controls)")
         draw = sampling.actor_visited_states(task, params, actor_controls)
+    if fraction > 0:
+        base = sampling.distribution_draw(task, params) if draw is None else draw
+        draw = sampling.rest_draw(task, params, fraction, base)
     if config.start_sampling == "biased":
         pick = sampling.biased_start_states(task, params, key, n, config.oversampling, log_variance, draw=draw)
         return jnp.asarray(pick.selected), pick

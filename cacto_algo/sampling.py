@@ -20,8 +20,15 @@ up to there. Each rollout's own start state is always a candidate, so a round of
 Uniform sampling then keeps the first ``n`` candidates (``drawn_start_states``), biased sampling the ``n``
 highest-variance ones.
 
+Start states at rest (``PhaseConfig.start_rest_fraction`` = f > 0, navigation tasks): each start state (and each
+candidate of a biased draw) is, with probability f, replaced by the state at rest at the same point
+(``task.rest_state_at(task.position(x))``: zero velocities, t = 0, other components such as the car's heading
+drawn afresh); a replacement that is infeasible, or that ``rest_state_at`` cannot place at that point (the
+manipulator's IK branch), keeps the original state (:func:`rest_mixture`). Why: the evaluation protocol starts
+at rest, a set of measure zero under a start distribution that draws the velocities uniformly (docs/algorithm.md).
+
 Only task hooks are used (``sample_initial_state``, ``is_feasible``, ``dynamics``, ``observation`` through
-the actor), so any registered task gets it.
+the actor, ``position`` and ``rest_state_at`` for the states at rest), so any registered task gets it.
 """
 
 from __future__ import annotations
@@ -47,6 +54,69 @@ BOX_WIDTH = 2.0
 
 #: A candidate source: (key, count) -> (states [count, nx], feasible [count] bool).
 Draw = Callable[[jax.Array, int], tuple[np.ndarray, np.ndarray]]
+#: ``rest_mixture``: a state at rest counts as placed at its point if ``task.position`` is within this distance.
+REST_ATOL = 1e-3
+
+
+def supports_rest(task: Task) -> bool:
+    """Whether ``task`` can place a state at rest at a point (``position`` and ``rest_state_at`` implemented)."""
+    if not hasattr(task, "rest_state_at") or not hasattr(task, "position"):
+        return False
+    try:
+        x = task.sample_initial_state(jax.random.PRNGKey(0), task.default_params())
+        task.rest_state_at(task.position(x, task.default_params()), jax.random.PRNGKey(1), task.default_params())
+    except NotImplementedError:
+        return False
+    return True
+
+
+@functools.partial(jax.jit, static_argnames=("task",))
+def _rest_mixture(task: Task, params: Params, key: jax.Array, xs: jax.Array, fraction) -> jax.Array:
+    k_pick, k_rest = jax.random.split(key)
+    pick = jax.random.uniform(k_pick, (xs.shape[0],)) < fraction
+    keys = jax.random.split(k_rest, xs.shape[0])
+
+    def one(x, k, chosen):
+        p = task.position(x, params)
+        rest = jnp.asarray(task.rest_state_at(p, k, params), xs.dtype)
+        placed = jnp.linalg.norm(task.position(rest, params) - p) <= REST_ATOL
+        ok = chosen & placed & jnp.all(jnp.isfinite(rest)) & jnp.asarray(task.is_feasible(rest, params), bool)
+        return jnp.where(ok, rest, x)
+
+    return jax.vmap(one)(xs, keys, pick)
+
+
+def rest_mixture(task: Task, params: Params, key: jax.Array, xs, fraction: float) -> jax.Array:
+    """``xs`` [B, nx] with each state, with probability ``fraction``, replaced by the state at rest at its point
+    (see the module docstring); one uniform draw and one ``rest_state_at`` key per state, from ``key``.
+
+    Raises:
+      ValueError: ``fraction`` outside [0, 1], or > 0 for a task without ``rest_state_at``.
+    """
+    if not 0.0 <= fraction <= 1.0:
+        raise ValueError(f"fraction must be in [0, 1], got {fraction!r}")
+    xs = jnp.asarray(xs)
+    if fraction == 0.0:
+        return xs
+    if not supports_rest(task):
+        raise ValueError(f"{task.id} has no rest_state_at: start_rest_fraction > 0 applies to navigation tasks")
+    return _rest_mixture(task, params, key, xs, jnp.asarray(fraction, xs.dtype))
+
+
+def rest_draw(task: Task, params: Params, fraction: float, draw: Draw) -> Draw:
+    """The candidate source ``draw`` with its candidates passed through :func:`rest_mixture` (the feasibility
+    flags of the replaced ones stay true: a replacement is kept only where it is feasible)."""
+
+    def mixed(key, count):
+        k_base, k_rest = jax.random.split(key)
+        xs, feasible = draw(k_base, count)
+        xs = np.asarray(xs)
+        finite = np.all(np.isfinite(xs), axis=-1)
+        safe = np.where(finite[:, None], xs, 0.0)
+        mixed_xs = np.asarray(rest_mixture(task, params, k_rest, safe, fraction))
+        return np.where(finite[:, None], mixed_xs, xs), feasible
+
+    return mixed
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,6 +143,12 @@ def _draw(key: jax.Array, params: Params, *, task: Task, count: int) -> tuple[ja
     xs = jax.vmap(lambda k: task.sample_initial_state(k, params))(jax.random.split(key, count))
     feasible = jax.vmap(lambda x: task.is_feasible(x, params))(xs)
     return xs, jnp.asarray(feasible, bool)
+
+
+def distribution_draw(task: Task, params: Params) -> Draw:
+    """The start distribution (``task.sample_initial_state``, flagged by ``task.is_feasible``) as a candidate
+    source."""
+    return _distribution_draw(task, params)
 
 
 def _distribution_draw(task: Task, params: Params) -> Draw:
@@ -236,6 +312,11 @@ __all__ = [
     "MAX_ROUNDS",
     "BOX_WIDTH",
     "Draw",
+    "REST_ATOL",
+    "supports_rest",
+    "rest_mixture",
+    "rest_draw",
+    "distribution_draw",
     "start_box",
     "actor_visited_states",
     "drawn_start_states",

@@ -236,3 +236,73 @@ def test_phase_start_states_from_the_actor():
         phase.start_states(task, params, config, 1, jax.random.PRNGKey(0), None, None)
     with pytest.raises(ValueError, match="start_source"):
         CactoConfig().replace(start_source="replay")
+
+
+def test_rest_mixture_puts_the_chosen_share_at_rest_at_the_same_points():
+    """fraction 0 is the identity; otherwise each state is, with probability f, the state at rest at its point
+    (zero velocities, t = 0, the car's heading redrawn), the others untouched; deterministic under a key."""
+    import gymnasium as gym
+
+    import cacto_envs  # noqa: F401
+
+    env = gym.make("CactoDubinsCar-v0").unwrapped
+    task, params = env.task, env.params
+    xs = np.asarray(sampling.uniform_start_states(task, params, jax.random.PRNGKey(0), 2000))
+    key = jax.random.PRNGKey(1)
+    np.testing.assert_array_equal(np.asarray(sampling.rest_mixture(task, params, key, xs, 0.0)), xs)
+    ys = np.asarray(sampling.rest_mixture(task, params, key, xs, 0.3))
+    np.testing.assert_array_equal(ys, np.asarray(sampling.rest_mixture(task, params, key, xs, 0.3)))
+    rest = np.all(ys[:, 3:] == 0.0, axis=1)
+    assert 0.26 < rest.mean() < 0.34  # 600 expected of 2000 (binomial sd ~20)
+    np.testing.assert_array_equal(ys[:, :2], xs[:, :2])  # same points
+    np.testing.assert_array_equal(ys[~rest], xs[~rest])
+    assert np.all(np.abs(ys[rest, 2]) <= np.pi) and not np.allclose(ys[rest, 2], xs[rest, 2])
+    assert np.all(np.asarray(jax.vmap(lambda x: task.is_feasible(x, params))(ys)))
+    everything = np.asarray(sampling.rest_mixture(task, params, key, xs, 1.0))
+    assert np.all(everything[:, 3:] == 0.0)
+
+
+def test_rest_mixture_keeps_a_state_it_cannot_place_and_refuses_tasks_without_rest_states():
+    import gymnasium as gym
+
+    import cacto_envs  # noqa: F401
+
+    base = gym.make("CactoPointMass-v0").unwrapped.task
+
+    @dataclasses.dataclass(frozen=True)
+    class Misplacing(type(base)):
+        id: str = "Misplacing-test"
+
+        def rest_state_at(self, p, key, params):  # lands 1 m off the point: not placed there
+            return super().rest_state_at(p + 1.0, key, params)
+
+    task = Misplacing()
+    params = task.default_params()
+    xs = np.asarray(sampling.uniform_start_states(task, params, jax.random.PRNGKey(0), 50))
+    np.testing.assert_array_equal(np.asarray(sampling.rest_mixture(task, params, jax.random.PRNGKey(1), xs, 1.0)), xs)
+    pendulum = DampedPendulum()
+    with pytest.raises(ValueError, match="rest_state_at"):
+        sampling.rest_mixture(pendulum, pendulum.default_params(), jax.random.PRNGKey(0), np.zeros((3, 3)), 0.5)
+    with pytest.raises(ValueError, match="fraction"):
+        sampling.rest_mixture(task, params, jax.random.PRNGKey(0), xs, 1.5)
+    for bad in (-0.1, 1.1, True):
+        with pytest.raises(ValueError, match="start_rest_fraction"):
+            CactoConfig().replace(start_rest_fraction=bad)
+
+
+def test_phase_start_states_at_rest_in_every_phase_and_for_the_biased_draw():
+    import gymnasium as gym
+
+    import cacto_envs  # noqa: F401
+
+    env = gym.make("CactoPointMass-v0").unwrapped
+    task, params = env.task, env.params
+    config = CactoConfig.for_task(task.id, start_rest_fraction=1.0, to_problems=40, oversampling=2)
+    first, _ = phase.start_states(task, params, config, 0, jax.random.PRNGKey(0), None, None)
+    assert first.shape == (40, 5) and np.all(np.asarray(first)[:, 2:] == 0.0)
+    scores = lambda xs: -jnp.abs(xs[:, 0])  # noqa: E731  (the candidates nearest x = 0)
+    x0s, pick = phase.start_states(task, params, config, 1, jax.random.PRNGKey(0), scores, None)
+    assert np.all(pick.candidates[:, 2:] == 0.0) and np.all(np.asarray(x0s)[:, 2:] == 0.0)
+    # the base draw keeps its key: the points are those of the run without the mixture
+    plain, _ = phase.start_states(task, params, config.replace(start_rest_fraction=0.0), 0, jax.random.PRNGKey(0), None)
+    np.testing.assert_array_equal(np.asarray(first)[:, :2], np.asarray(plain)[:, :2])
