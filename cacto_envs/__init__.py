@@ -4,11 +4,13 @@ import gymnasium as gym
 import cacto_envs  # registers the Cacto* ids
 env = gym.make("CactoPointMass-v0")
 task = cacto_envs.make_task("CactoPointMass-v0")  # the pure-JAX hooks
+goal_env = gym.make("CactoPointMassGoal-v0")  # its goal-conditioned view (a gymnasium-robotics GoalEnv)
 """
 
 import gymnasium as _gymnasium
 
-from cacto_envs.registry import TaskSpec, list_tasks, make_task, register_task, task_spec
+from cacto_envs.goal import goal_view_id
+from cacto_envs.registry import TaskSpec, list_goal_views, list_tasks, make_task, register_task, task_spec
 from cacto_envs.task import Task
 from cacto_envs.tasks.aliengo import AlienGoPlanner, AlienGoPlannerMoving
 from cacto_envs.tasks.dubins_car import DubinsCar
@@ -42,6 +44,8 @@ __all__ = [
     "Task",
     "TaskSpec",
     "list_tasks",
+    "list_goal_views",
+    "goal_view_id",
     "make_task",
     "register_task",
     "task_spec",

@@ -1,8 +1,10 @@
 """The one table of tasks: ``register_task``, ``make_task``, ``list_tasks``.
 
-Registering a task also registers its Gymnasium id (single env + JAX vector env as ``vector_entry_point``) and,
-once the Brax adapter has been imported, its Brax environment name -- so a third party writes one Task class
-and one ``register_task`` call and gets every view of it.
+Registering a task also registers its Gymnasium id (single env + JAX vector env as ``vector_entry_point``), for a
+navigation task the Gymnasium id of its goal-conditioned view (``Name-vN`` -> ``NameGoal-vN``, a gymnasium-robotics
+``GoalEnv``: ``cacto_envs.goal``) and, once the Brax adapter has been imported, its Brax environment name -- so a
+third party writes one Task class and one ``register_task`` call and gets every view of it. The goal views are
+Gymnasium ids only: ``list_tasks()`` and ``make_task`` know the tasks, not their views.
 """
 
 from __future__ import annotations
@@ -15,6 +17,7 @@ from typing import Any
 
 import gymnasium
 
+from cacto_envs import goal
 from cacto_envs.task import Task
 
 TaskFactory = Callable[..., Task]
@@ -28,16 +31,20 @@ class TaskSpec:
       id: the Gymnasium id (``Name-vN``).
       factory: a callable returning the Task; keyword arguments of ``make_task`` / ``gym.make`` that are not
         env options are passed to it (e.g. ``horizon=50``).
+      goal_id: the Gymnasium id of the task's goal-conditioned view (``cacto_envs.goal.goal_view_id``), or None
+        for a task without one (not a navigation task, or an id not of the form ``Name-vN``).
     """
 
     id: str
     factory: TaskFactory
+    goal_id: str | None = None
 
 
 _TASKS: dict[str, TaskSpec] = {}
 
 _GYM_ENTRY_POINT = "cacto_envs.adapters.gymnasium:CactoEnv"
 _GYM_VECTOR_ENTRY_POINT = "cacto_envs.adapters.gymnasium:CactoVectorEnv"
+_GYM_GOAL_ENTRY_POINT = "cacto_envs.adapters.goal_env:CactoGoalEnv"
 
 
 def register_task(task_or_factory: Task | TaskFactory, *, id: str | None = None, override: bool = False) -> TaskSpec:
@@ -66,7 +73,16 @@ def register_task(task_or_factory: Task | TaskFactory, *, id: str | None = None,
         raise ValueError(f"the id {id!r} differs from the task's own id {instance.id!r}")
     if task_id in _TASKS and not override:
         raise ValueError(f"task {task_id!r} is already registered (pass override=True to replace it)")
-    spec = TaskSpec(id=task_id, factory=factory)
+    goal_id = None
+    if goal.is_goal_task(instance):
+        try:
+            goal_id = goal.goal_view_id(task_id)
+        except ValueError:  # an id without a version: no goal view
+            goal_id = None
+    old = _TASKS.get(task_id)
+    if old is not None and old.goal_id is not None and old.goal_id in gymnasium.registry:
+        del gymnasium.registry[old.goal_id]
+    spec = TaskSpec(id=task_id, factory=factory, goal_id=goal_id)
     _TASKS[task_id] = spec
     if task_id in gymnasium.registry:
         del gymnasium.registry[task_id]
@@ -76,6 +92,10 @@ def register_task(task_or_factory: Task | TaskFactory, *, id: str | None = None,
         vector_entry_point=_GYM_VECTOR_ENTRY_POINT,
         kwargs={"task_id": task_id},
     )
+    if goal_id is not None:
+        if goal_id in gymnasium.registry:
+            del gymnasium.registry[goal_id]
+        gymnasium.register(id=goal_id, entry_point=_GYM_GOAL_ENTRY_POINT, kwargs={"task_id": task_id})
     if "cacto_envs.adapters.brax" in sys.modules:  # keep Brax's table in step once it is in use
         sys.modules["cacto_envs.adapters.brax"].register_with_brax(task_id)
     return spec
@@ -107,3 +127,8 @@ def make_task(task_id: str, **kwargs: Any) -> Task:
 def list_tasks() -> list[str]:
     """The ids of all registered tasks, sorted."""
     return sorted(_TASKS)
+
+
+def list_goal_views() -> list[str]:
+    """The Gymnasium ids of the registered tasks' goal-conditioned views (``TaskSpec.goal_id``), sorted."""
+    return sorted(spec.goal_id for spec in _TASKS.values() if spec.goal_id is not None)
