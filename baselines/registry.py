@@ -13,6 +13,7 @@ BASELINES: dict[str, tuple[str, str]] = {
     "brax-sac": ("baselines.brax_agents", "BraxSAC"),
     "sb3-ppo": ("baselines.sb3_agents", "SB3PPO"),
     "sb3-sac": ("baselines.sb3_agents", "SB3SAC"),
+    "sb3-sac-her": ("baselines.sb3_her", "SB3SACHER"),
     "torchrl-ppo": ("baselines.torchrl_agents", "TorchRLPPO"),
     "torchrl-sac": ("baselines.torchrl_agents", "TorchRLSAC"),
 }

@@ -335,7 +335,7 @@ class _BudgetCallback(BaseCallback):
       clock: the training clock (the checkpoints' time is excluded from it).
       user_callback: the user's ``callback(Checkpoint, SB3Policy)`` or None.
       run_dir: where each checkpoint's policy is saved first, or None.
-      snapshot: model -> an independent SB3Policy of it (:func:`_snapshot` with the run's algorithm, task and
+      snapshot: model -> an independent policy of it (``SB3Baseline.snapshot`` with the run's task and
         VecNormalize).
       updates: a one-element list, incremented by an optimizer hook (the gradient steps so far).
     """
@@ -346,7 +346,7 @@ class _BudgetCallback(BaseCallback):
         clock: TrainingClock,
         user_callback: Callback | None,
         run_dir: Path | None,
-        snapshot: Callable[[BaseAlgorithm], SB3Policy],
+        snapshot: Callable[[BaseAlgorithm], Policy],
         updates: list[int],
     ):
         super().__init__(verbose=0)
@@ -362,7 +362,7 @@ class _BudgetCallback(BaseCallback):
             self._by_steps = False
         self._next = 0
         self.checkpoints: list[Checkpoint] = []
-        self.policy_at_stop: SB3Policy | None = None
+        self.policy_at_stop: Policy | None = None
         self.finished = False  # a final checkpoint ran, or the user callback stopped training
 
     def _on_step(self) -> bool:
@@ -400,11 +400,27 @@ class _BudgetCallback(BaseCallback):
 # ---- the baselines -------------------------------------------------------------------------------------------------
 
 
-class _SB3Baseline(Baseline):
-    """Shared implementation of the SB3 baselines (see the module docstring)."""
+class SB3Baseline(Baseline):
+    """Shared implementation of the SB3 baselines (see the module docstring).
+
+    A variant changes what it trains on and builds through three hooks (``baselines.sb3_her`` does):
+    :meth:`train_env_id`, :meth:`model_kwargs` and :meth:`snapshot`.
+    """
 
     library = "stable-baselines3"
     policy_class = SB3Policy
+
+    def train_env_id(self, task_id: str) -> str:
+        """The Gymnasium id trained on for ``task_id`` (here the task's own env)."""
+        return task_id
+
+    def model_kwargs(self, hyperparameters: dict) -> dict:
+        """The SB3 constructor arguments of a resolved row, ``policy_kwargs`` excepted (the table's own keys out)."""
+        return {k: v for k, v in hyperparameters.items() if k not in _OWN_KEYS and k != "policy_kwargs"}
+
+    def snapshot(self, model: BaseAlgorithm, task_id: str, vec_normalize: VecNormalize | None) -> Policy:
+        """An independent policy of ``model`` as it is now (the checkpoints' and ``train``'s policies)."""
+        return _snapshot(model, self.algorithm, task_id, vec_normalize)
 
     def hyperparameters(self, task_id: str) -> dict:
         """The resolved hyperparameters of this algorithm on ``task_id`` (:data:`HYPERPARAMS`), JSON-serializable.
@@ -417,11 +433,11 @@ class _SB3Baseline(Baseline):
 
     def fit(
         self, task_id: str, seed: int, budget: Budget, hyperparameters: dict, callback: Callback | None, run_dir
-    ) -> SB3Policy:
+    ) -> Policy:
         """Train SB3's algorithm on ``task_id`` until the budget is spent (see the module docstring).
 
         Args:
-          task_id: a registered Gymnasium id, e.g. "CactoPointMass-v0".
+          task_id: a registered Gymnasium id, e.g. "CactoPointMass-v0" (trained on ``train_env_id(task_id)``).
           seed: SB3's seed (python, numpy, torch, action space) and the vec env's (sub-env i is reset with
             ``seed + i``).
           budget: env steps (over all envs) and/or training wall seconds, the first reached ends training; its
@@ -443,12 +459,14 @@ class _SB3Baseline(Baseline):
         venv = None
         handle = None
         try:
-            venv = make_vec_env(task_id, n_envs=int(hp["n_envs"]), seed=seed, vec_env_cls=DummyVecEnv)
+            venv = make_vec_env(
+                self.train_env_id(task_id), n_envs=int(hp["n_envs"]), seed=seed, vec_env_cls=DummyVecEnv
+            )
             vec_normalize = None
             if hp.get("normalize"):
                 vec_normalize = venv = VecNormalize(venv, gamma=hp["gamma"], **hp["normalize"])
-            kwargs = {k: v for k, v in hp.items() if k not in _OWN_KEYS}
-            policy_kwargs = dict(kwargs.pop("policy_kwargs"))
+            kwargs = self.model_kwargs(hp)
+            policy_kwargs = dict(hp["policy_kwargs"])
             if "activation_fn" in policy_kwargs:
                 policy_kwargs["activation_fn"] = _ACTIVATIONS[policy_kwargs["activation_fn"]]
             model = _ALGORITHMS[self.algorithm](env=venv, seed=seed, policy_kwargs=policy_kwargs, verbose=0, **kwargs)
@@ -460,7 +478,7 @@ class _SB3Baseline(Baseline):
 
             optimizer = model.policy.optimizer if self.algorithm == "ppo" else model.critic.optimizer
             handle = optimizer.register_step_post_hook(count)
-            snapshot = lambda m: _snapshot(m, self.algorithm, task_id, vec_normalize)  # noqa: E731
+            snapshot = lambda m: self.snapshot(m, task_id, vec_normalize)  # noqa: E731
             stopper = _BudgetCallback(budget, clock, callback, run_dir, snapshot, updates)
             # the callback ends training at the budget; SB3's own step limit is only a backstop
             total = budget.env_steps if budget.env_steps is not None else 2**62
@@ -476,18 +494,18 @@ class _SB3Baseline(Baseline):
             torch.set_num_threads(threads)
 
 
-class SB3PPO(_SB3Baseline):
+class SB3PPO(SB3Baseline):
     """Stable-Baselines3 PPO (``MlpPolicy``, 8 envs, VecNormalize); hyperparameters: ``HYPERPARAMS["ppo"]``."""
 
     name = "sb3-ppo"
     algorithm = "ppo"
 
 
-class SB3SAC(_SB3Baseline):
+class SB3SAC(SB3Baseline):
     """Stable-Baselines3 SAC (``MlpPolicy``, one env); hyperparameters: ``HYPERPARAMS["sac"]``."""
 
     name = "sb3-sac"
     algorithm = "sac"
 
 
-__all__ = ["HYPERPARAMS", "resolve_hyperparameters", "SB3Policy", "SB3PPO", "SB3SAC"]
+__all__ = ["HYPERPARAMS", "resolve_hyperparameters", "SB3Policy", "SB3Baseline", "SB3PPO", "SB3SAC"]

@@ -121,7 +121,7 @@ SUITES: dict[str, Suite] = {
         _paper_suite(
             "pointmass-paper",
             "CactoPointMass-v0",
-            ("cacto-bic", "cacto-sl", "cacto", *_ALL_RL, TORCHRL_CACTO, *REFERENCE_ALGOS),
+            ("cacto-bic", "cacto-sl", "cacto", *_ALL_RL, "sb3-sac-her", TORCHRL_CACTO, *REFERENCE_ALGOS),
             5.0,
             "CACTO-BIC Fig. 6 / CACTO-SL Fig. 10: every method as the warm-start provider of TO on the point mass's "
             "Hard Region grid",
