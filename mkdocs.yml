@@ -20,6 +20,7 @@ validation:
 nav:
   - Home: index.md
   - Tasks and environments: envs.md
+  - Goal-conditioned views: goal_envs.md
   - The CACTO algorithms: algorithm.md
   - Trajectory optimization: trajopt.md
   - TorchRL: torchrl.md
