@@ -62,6 +62,46 @@ VARIANTS: dict[str, dict] = {
         "to_keep_capped": True,
         "start_rest_fraction": 0.5,
     },
+    "rest-big-buffer": {
+        "batch_size": 512,
+        "td_n": 1_000_000,
+        "to_keep_capped": True,
+        "start_rest_fraction": 0.5,
+        "buffer_size": 2**19,
+    },
+    "rest-bb-uniform": {
+        "batch_size": 512,
+        "td_n": 1_000_000,
+        "to_keep_capped": True,
+        "start_rest_fraction": 0.5,
+        "buffer_size": 2**19,
+        "start_sampling": "uniform",
+        "std_critic": False,
+    },
+    "rest-bb-slow-actor": {
+        "batch_size": 512,
+        "td_n": 1_000_000,
+        "to_keep_capped": True,
+        "start_rest_fraction": 0.5,
+        "buffer_size": 2**19,
+        "actor_lr": 2e-4,
+    },
+    "big-buffer": {"batch_size": 512, "td_n": 1_000_000, "to_keep_capped": True, "buffer_size": 2**19},
+    "rest-imitation": {
+        "batch_size": 512,
+        "td_n": 1_000_000,
+        "to_keep_capped": True,
+        "start_rest_fraction": 0.5,
+        "actor_imitation_weight": 1.0,
+    },
+    "rest-wide": {
+        "batch_size": 512,
+        "td_n": 1_000_000,
+        "to_keep_capped": True,
+        "start_rest_fraction": 0.5,
+        "reduced_fraction": 1.0,
+        "updates_schedule": (1000, 4000, 5000),
+    },
     "batch-512-mc-rest": {"batch_size": 512, "td_n": 1_000_000, "start_rest_fraction": 0.5},
     "rest": {"start_rest_fraction": 0.5},
     "imitation-batch-512": {"actor_imitation_weight": 10.0, "batch_size": 512},
@@ -173,6 +213,40 @@ def run_cell(task_id: str, variant: str, seed: int, minutes: float) -> dict:
     }
 
 
+def stopped_cells(task_id: str, minutes: float) -> list[dict]:
+    """The cells of ``task_id`` and budget ``minutes`` whose run directory exists but which never finished (stopped
+    by hand once their curve had shown enough, or still running): per cell its variant, seed, the resolved
+    config and every iteration's evaluation and diagnostics so far, read from the run directory's metrics.jsonl.
+    They are reported apart from the finished cells (``"stopped"`` in the results file) and never summarized with
+    them: their budgets were not spent. Continue one with the same ``--variants/--seeds/--minutes`` command."""
+    out = []
+    for run_dir in sorted(Path("out/ablation/runs").glob(f"{task_id}-*-s*-{minutes:g}min")):
+        stem = run_dir.name[len(task_id) + 1 : -len(f"-{minutes:g}min")]
+        variant, _, seed = stem.rpartition("-s")
+        if variant not in VARIANTS and variant not in ROW_VARIANTS:
+            continue
+        if _cell_path(task_id, variant, int(seed), minutes).exists() or not (run_dir / "metrics.jsonl").exists():
+            continue
+        metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line]
+        config = json.loads((run_dir / "config.json").read_text()) if (run_dir / "config.json").exists() else None
+        curve = cells.eval_curve(metrics)
+        out.append(
+            {
+                "task": task_id,
+                "variant": variant,
+                "seed": int(seed),
+                "minutes": minutes,
+                "stopped": True,
+                "config": config,
+                "curve": curve,
+                "diagnostics": [{"iteration": m["iteration"], **{k: m.get(k) for k in DIAGNOSTICS}} for m in metrics],
+                "last": curve[-1] if curve else None,
+                "updates": metrics[-1]["updates"] if metrics else 0,
+            }
+        )
+    return out
+
+
 def summary(cells_done: list[dict]) -> dict:
     """Per variant: the median, min and max over seeds of the final and the best actor's R, G and mean cost."""
     out = {}
@@ -204,6 +278,11 @@ def main(argv=None) -> int:
         default=[],
         help="modules to import first (a third party's tasks register themselves), e.g. tests.thirdparty.pendulum",
     )
+    parser.add_argument(
+        "--stopped",
+        action="store_true",
+        help="only rewrite the results file, with the stopped cells' curves so far (run no cell)",
+    )
     parser.add_argument("--cell", nargs=3, metavar=("TASK", "VARIANT", "SEED"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     import importlib
@@ -217,7 +296,7 @@ def main(argv=None) -> int:
         )
         return 0
     done = []
-    for seed in args.seeds:
+    for seed in args.seeds if not args.stopped else ():
         for variant in args.variants:
             path = _cell_path(args.task, variant, seed, args.minutes)
             argv_cell = ["--cell", args.task, variant, str(seed), "--minutes", str(args.minutes)]
@@ -232,17 +311,27 @@ def main(argv=None) -> int:
             )
             # every stored cell of this task and budget (parallel invocations on other cores add theirs)
             done = [json.loads(p.read_text()) for p in sorted(CELLS.glob(f"{args.task}-*-{args.minutes:g}min.json"))]
-            out = {
-                "benchmark": "ablation",
-                "task": args.task,
-                "minutes": args.minutes,
-                "summary": summary(done),
-                "rows": done[0]["rows"],
-                "cells": done,
-            }
-            cells.write_json(RESULTS / f"ablation_{args.task}_{args.minutes:g}min_cpu.json", out)
+            _write_results(args.task, args.minutes, done)
+    if args.stopped:
+        done = [json.loads(p.read_text()) for p in sorted(CELLS.glob(f"{args.task}-*-{args.minutes:g}min.json"))]
+        _write_results(args.task, args.minutes, done)
     print(json.dumps(summary(done), indent=1))
     return 0
+
+
+def _write_results(task_id: str, minutes: float, done: list[dict]) -> None:
+    """benchmarks/results/ablation_<task>_<minutes>min_cpu.json: the finished cells, their summary, the task's
+    rows, and the stopped cells (:func:`stopped_cells`)."""
+    out = {
+        "benchmark": "ablation",
+        "task": task_id,
+        "minutes": minutes,
+        "summary": summary(done),
+        "rows": done[0]["rows"] if done else None,
+        "cells": done,
+        "stopped": stopped_cells(task_id, minutes),
+    }
+    cells.write_json(RESULTS / f"ablation_{task_id}_{minutes:g}min_cpu.json", out)
 
 
 if __name__ == "__main__":

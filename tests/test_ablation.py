@@ -57,3 +57,21 @@ def test_the_third_party_copy_is_registered_once_and_gets_the_derived_row():
     config = CactoConfig.for_task(copy.id)
     row = algo_defaults.derived_defaults(copy.state_dim, copy.control_dim, copy.horizon)
     assert (config.to_problems, config.td_n, config.batch_size) == (row.to_problems, row.td_n, row.batch_size)
+
+
+def test_stopped_cells_are_the_unfinished_run_directories_with_their_curves(tmp_path, monkeypatch):
+    import json
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(ablation, "CELLS", tmp_path / "out/ablation/cells")
+    runs = tmp_path / "out/ablation/runs"
+    evaluation = {"policy": {"mean_cost": -1.0, "best_basin_rate": 0.25, "gap_closed": 0.5}}
+    row = {"iteration": 0, "updates": 1000, "to_problems": 10, "wall_seconds": 5.0, "to_success_rate": 1.0}
+    for name in ("T-v0-rest-s1-30min", "T-v0-defaults-s0-30min", "T-v0-unknown-s0-30min", "T-v0-rest-s1-15min"):
+        (runs / name).mkdir(parents=True)
+        (runs / name / "metrics.jsonl").write_text(json.dumps({**row, "eval": evaluation}) + "\n")
+    (tmp_path / "out/ablation/cells").mkdir(parents=True)
+    (tmp_path / "out/ablation/cells/T-v0-defaults-s0-30min.json").write_text("{}")  # finished: not stopped
+    stopped = ablation.stopped_cells("T-v0", 30)
+    assert [(c["variant"], c["seed"]) for c in stopped] == [("rest", 1)]
+    assert stopped[0]["last"]["best_basin_rate"] == 0.25 and stopped[0]["updates"] == 1000 and stopped[0]["stopped"]
