@@ -35,7 +35,13 @@ def _task_costs(task, params, x0, actions):
     us = jax.vmap(functional.action_to_control, in_axes=(None, None, 0))(task, params, actions)
     xs = functional.rollout(task, params, x0, us)
     running = jax.vmap(task.running_cost, in_axes=(0, 0, None))(xs[:-1], us, params)
-    return running.at[-1].add(task.terminal_cost(xs[-1], params)), xs
+    positions = jax.vmap(task.position, in_axes=(0, None))(xs, params)
+    return running.at[-1].add(task.terminal_cost(xs[-1], params)), positions
+
+
+#: s(p; g) jitted (eager, its many small ops would each compile once)
+_state_cost = jax.jit(goal.state_cost)
+_goal_is_feasible = jax.jit(goal.goal_is_feasible)
 
 
 def _episode(env, actions, seed=0, options=None):
@@ -74,10 +80,10 @@ def test_reward_is_minus_the_tasks_running_cost_with_the_episodes_goal(task_id):
     assert not np.allclose(g, params.cost.goal)
     pg = goal.with_goal(params, g)
     env.reset(seed=3)  # the same start state and goal again
-    costs, xs = _task_costs(task, pg, jnp.asarray(env.state), jnp.asarray(actions))
+    costs, positions = _task_costs(task, pg, jnp.asarray(env.state), jnp.asarray(actions))
     for k, (obs, r, terminated, _, info) in enumerate(steps[1:]):
         np.testing.assert_allclose(r, -float(costs[k]), rtol=1e-5, atol=1e-5)
-        np.testing.assert_allclose(obs["achieved_goal"], task.position(xs[k + 1], pg), rtol=1e-4, atol=1e-4)
+        np.testing.assert_allclose(obs["achieved_goal"], positions[k + 1], rtol=1e-4, atol=1e-4)
         assert terminated == (k == task.horizon - 1) and not info["diverged"]
         assert env.compute_terminated(obs["achieved_goal"], obs["desired_goal"], info) == terminated
     assert len(steps) == task.horizon + 1
@@ -125,14 +131,14 @@ def test_compute_reward_vectorized_equals_per_sample_and_relabels_exactly(task_i
     for k in (1, 57, last):  # the task's own cost of transition k with the relabeled goal g
         g, p_prev = relabeled[k], infos[k]["previous_achieved_goal"]
         np.testing.assert_array_equal(p_prev, achieved[k - 1])
-        expected = goal.state_cost(params, p_prev, g) + infos[k]["control_cost"]
-        expected = expected + (goal.state_cost(params, achieved[k], g) if k == last else 0.0)
+        expected = _state_cost(params, p_prev, g) + infos[k]["control_cost"]
+        expected = expected + (_state_cost(params, achieved[k], g) if k == last else 0.0)
         np.testing.assert_allclose(batch[k], -float(expected), rtol=1e-5, atol=1e-6)
     # the split: the terminal cost is the state cost of the task's terminal hook
-    x = task.sample_initial_state(jax.random.PRNGKey(0), params)
+    x = jnp.asarray(env.state)
     np.testing.assert_allclose(
-        goal.state_cost(params, task.position(x, params), relabeled[0]),
-        task.terminal_cost(x, goal.with_goal(params, relabeled[0])),
+        _state_cost(params, achieved[-1], relabeled[0]),
+        jax.jit(task.terminal_cost)(x, goal.with_goal(params, relabeled[0])),
         rtol=1e-6,
     )
 
@@ -184,7 +190,7 @@ def test_goals_are_feasible_seeded_and_the_start_state_is_the_fixed_envs():
         obs, _ = env.reset(seed=seed)
         np.testing.assert_array_equal(obs["observation"], fixed.reset(seed=seed)[0])
         goals.append(obs["desired_goal"])
-        assert bool(goal.goal_is_feasible(env.params, obs["desired_goal"]))
+        assert bool(_goal_is_feasible(env.params, obs["desired_goal"]))
         assert np.all(np.abs(obs["desired_goal"]) <= 15.0)
         assert not np.array_equal(obs["desired_goal"], obs["achieved_goal"])
     np.testing.assert_array_equal(env.reset(seed=4)[0]["desired_goal"], goals[4])

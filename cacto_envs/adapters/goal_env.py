@@ -33,6 +33,8 @@ from cacto_envs.task import Params, Task
 #: the info keys the reward reads (``cacto_envs.goal``); "diverged" is there too, as in the fixed-goal env
 INFO_KEYS = ("previous_achieved_goal", "control_cost", "horizon_end")
 
+_goal_is_feasible = jax.jit(goal.goal_is_feasible)
+
 
 class _Kernels(NamedTuple):
     reset: Any
@@ -157,7 +159,7 @@ class CactoGoalEnv(GoalEnv):
         g = options.get("goal")
         if g is not None:
             g = _vector(g, "options['goal']", (goal.GOAL_DIM,))
-            if not bool(goal.goal_is_feasible(self.params, g)):
+            if not bool(_goal_is_feasible(self.params, g)):
                 raise ValueError(f"options['goal'] = {g.tolist()} is inside an obstacle; a goal must be outside them")
         given = (options.get("x0") is not None, g is not None)
         g = np.zeros(goal.GOAL_DIM, np.float32) if g is None else g
