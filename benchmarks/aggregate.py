@@ -42,6 +42,7 @@ ORDER = (
     "brax-sac",
     "sb3-ppo",
     "sb3-sac",
+    "sb3-sac-her",
     "torchrl-ppo",
     "torchrl-sac",
     "cacto-bic-torchrl",
