@@ -58,6 +58,7 @@ Draw = Callable[[jax.Array, int], tuple[np.ndarray, np.ndarray]]
 REST_ATOL = 1e-3
 
 
+@functools.lru_cache(maxsize=64)
 def supports_rest(task: Task) -> bool:
     """Whether ``task`` can place a state at rest at a point (``position`` and ``rest_state_at`` implemented)."""
     if not hasattr(task, "rest_state_at") or not hasattr(task, "position"):

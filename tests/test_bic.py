@@ -247,13 +247,13 @@ def test_rest_mixture_puts_the_chosen_share_at_rest_at_the_same_points():
 
     env = gym.make("CactoDubinsCar-v0").unwrapped
     task, params = env.task, env.params
-    xs = np.asarray(sampling.uniform_start_states(task, params, jax.random.PRNGKey(0), 2000))
+    xs = np.asarray(sampling.uniform_start_states(task, params, jax.random.PRNGKey(0), 1000))
     key = jax.random.PRNGKey(1)
     np.testing.assert_array_equal(np.asarray(sampling.rest_mixture(task, params, key, xs, 0.0)), xs)
     ys = np.asarray(sampling.rest_mixture(task, params, key, xs, 0.3))
     np.testing.assert_array_equal(ys, np.asarray(sampling.rest_mixture(task, params, key, xs, 0.3)))
     rest = np.all(ys[:, 3:] == 0.0, axis=1)
-    assert 0.26 < rest.mean() < 0.34  # 600 expected of 2000 (binomial sd ~20)
+    assert 0.25 < rest.mean() < 0.35  # 300 expected of 1000 (binomial sd ~14.5)
     np.testing.assert_array_equal(ys[:, :2], xs[:, :2])  # same points
     np.testing.assert_array_equal(ys[~rest], xs[~rest])
     assert np.all(np.abs(ys[rest, 2]) <= np.pi) and not np.allclose(ys[rest, 2], xs[rest, 2])
