@@ -86,6 +86,13 @@ VARIANTS: dict[str, dict] = {
         "buffer_size": 2**19,
         "actor_lr": 2e-4,
     },
+    "short-phases": {
+        "batch_size": 512,
+        "td_n": 1_000_000,
+        "to_keep_capped": True,
+        "updates_schedule": (1000, 3000),
+        "eval_every": 2,
+    },
     "big-buffer": {"batch_size": 512, "td_n": 1_000_000, "to_keep_capped": True, "buffer_size": 2**19},
     "rest-imitation": {
         "batch_size": 512,
