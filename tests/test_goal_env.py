@@ -56,8 +56,9 @@ def _episode(env, actions, seed=0, options=None):
 
 
 def test_every_navigation_task_has_a_goal_view_and_no_other_task_does():
-    assert cacto_envs.list_goal_views() == sorted(GOAL_IDS.values())
-    for task_id in cacto_envs.list_tasks():
+    # the built-in ids only: other test files may have registered third-party tasks in this process
+    assert [g for g in cacto_envs.list_goal_views() if g.startswith("Cacto")] == sorted(GOAL_IDS.values())
+    for task_id in (t for t in cacto_envs.list_tasks() if t.startswith("Cacto")):
         spec = cacto_envs.task_spec(task_id)
         assert spec.goal_id == GOAL_IDS.get(task_id), task_id
     assert cacto_envs.goal_view_id("CactoPointMass-v0") == "CactoPointMassGoal-v0"
