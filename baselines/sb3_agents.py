@@ -198,6 +198,26 @@ def _check_task_id(task_id: str) -> None:
 # ---- the policy ----------------------------------------------------------------------------------------------------
 
 
+def write_policy_dir(out: Path, model: BaseAlgorithm, meta: dict) -> None:
+    """Write ``model.zip`` (SB3's ``model.save``) and ``policy.json`` (``meta`` with the SB3 version) into ``out``
+    (created if needed): the directory layout of every SB3 policy here."""
+    out.mkdir(parents=True, exist_ok=True)
+    model.save(out / _MODEL_FILE)
+    meta = {**meta, "stable_baselines3": stable_baselines3.__version__}
+    (out / _META_FILE).write_text(json.dumps(meta, indent=1) + "\n")
+
+
+def read_policy_meta(root: Path, writer: str) -> dict:
+    """The ``policy.json`` of a directory that ``writer``'s save wrote (see :func:`write_policy_dir`).
+
+    Raises:
+      FileNotFoundError: ``root`` lacks ``model.zip`` or ``policy.json``.
+    """
+    if not (root / _META_FILE).is_file() or not (root / _MODEL_FILE).is_file():
+        raise FileNotFoundError(f"{root} is not a directory written by {writer}.save ({_META_FILE}, {_MODEL_FILE})")
+    return json.loads((root / _META_FILE).read_text())
+
+
 class SB3Policy(Policy):
     """A trained SB3 PPO or SAC model as a deterministic host-side policy.
 
@@ -268,18 +288,15 @@ class SB3Policy(Policy):
         versions).
         """
         out = Path(path)
-        out.mkdir(parents=True, exist_ok=True)
-        self._model.save(out / _MODEL_FILE)
-        if self._vec_normalize_bytes is not None:  # = VecNormalize.save (a pickle of the wrapper without its venv)
-            (out / _VECNORM_FILE).write_bytes(self._vec_normalize_bytes)
         meta = {
             "framework": self.framework,
             "algorithm": self.algorithm,
             "task_id": self.task_id,
             "obs_normalization": self._obs_normalizer is not None,
-            "stable_baselines3": stable_baselines3.__version__,
         }
-        (out / _META_FILE).write_text(json.dumps(meta, indent=1) + "\n")
+        write_policy_dir(out, self._model, meta)
+        if self._vec_normalize_bytes is not None:  # = VecNormalize.save (a pickle of the wrapper without its venv)
+            (out / _VECNORM_FILE).write_bytes(self._vec_normalize_bytes)
         return out
 
     @classmethod
@@ -291,11 +308,7 @@ class SB3Policy(Policy):
           ValueError: the policy was trained on another task, or its spaces do not fit ``task_id``'s env.
         """
         root = Path(path)
-        if not (root / _META_FILE).is_file() or not (root / _MODEL_FILE).is_file():
-            raise FileNotFoundError(
-                f"{root} is not a directory written by SB3Policy.save ({_META_FILE}, {_MODEL_FILE})"
-            )
-        meta = json.loads((root / _META_FILE).read_text())
+        meta = read_policy_meta(root, "SB3Policy")
         if meta.get("task_id") != task_id:
             raise ValueError(f"the policy in {root} was trained on {meta.get('task_id')!r}, not {task_id!r}")
         algorithm = meta["algorithm"]

@@ -26,19 +26,17 @@ alone is scored, as for every other row.
 from __future__ import annotations
 
 import io
-import json
 import os
 from pathlib import Path
 
 import numpy as np
-import stable_baselines3
 from stable_baselines3 import SAC, HerReplayBuffer
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.buffers import DictReplayBuffer
 
 import cacto_envs
 from baselines.api import Policy
-from baselines.sb3_agents import SB3Baseline
+from baselines.sb3_agents import SB3Baseline, read_policy_meta, write_policy_dir
 from cacto_envs import goal
 
 #: what HER adds to sb3-sac's row (JSON-serializable; ``replay_buffer_class`` by name)
@@ -49,7 +47,6 @@ HER_ROW = {
 }
 
 _MODEL_FILE = "model.zip"
-_META_FILE = "policy.json"
 #: a policy needs no replay buffer, and SB3 cannot rebuild HER's without the env: a loaded model gets a one-slot
 #: DictReplayBuffer in its place (SB3's ``load(custom_objects=...)`` replaces the saved entries)
 _POLICY_ONLY = {"replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1}
@@ -123,17 +120,14 @@ class SB3HERPolicy(Policy):
     def save(self, path: str | os.PathLike) -> Path:
         """Write ``model.zip`` (SB3's ``SAC.load`` reads it) and ``policy.json`` into the directory ``path``."""
         out = Path(path)
-        out.mkdir(parents=True, exist_ok=True)
-        self._model.save(out / _MODEL_FILE)
         meta = {
             "framework": self.framework,
             "algorithm": self.algorithm,
             "task_id": self.task_id,
             "goal_env": goal.goal_view_id(self.task_id),
             "desired_goal": self.desired_goal.tolist(),
-            "stable_baselines3": stable_baselines3.__version__,
         }
-        (out / _META_FILE).write_text(json.dumps(meta, indent=1) + "\n")
+        write_policy_dir(out, self._model, meta)
         return out
 
     @classmethod
@@ -145,9 +139,7 @@ class SB3HERPolicy(Policy):
           ValueError: the policy was trained for another task, or is not a SAC + HER policy.
         """
         root = Path(path)
-        if not (root / _META_FILE).is_file() or not (root / _MODEL_FILE).is_file():
-            raise FileNotFoundError(f"{root} is not a directory written by SB3HERPolicy.save")
-        meta = json.loads((root / _META_FILE).read_text())
+        meta = read_policy_meta(root, "SB3HERPolicy")
         if meta.get("task_id") != task_id:
             raise ValueError(f"the policy in {root} was trained for {meta.get('task_id')!r}, not {task_id!r}")
         if meta.get("algorithm") != cls.algorithm:
