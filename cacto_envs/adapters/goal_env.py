@@ -27,6 +27,7 @@ import numpy as np
 from gymnasium_robotics.core import GoalEnv
 
 from cacto_envs import functional, goal
+from cacto_envs.adapters.gymnasium import check_array
 from cacto_envs.registry import make_task
 from cacto_envs.task import Params, Task
 
@@ -57,15 +58,6 @@ def _kernels(task: Task) -> _Kernels:
         return goal.step(task, params, state, functional.action_to_control(task, params, action), g)
 
     return _Kernels(reset=jax.jit(reset), step=jax.jit(step))
-
-
-def _vector(value, name: str, shape: tuple[int, ...]) -> np.ndarray:
-    a = np.asarray(value, dtype=np.float32)
-    if a.shape != shape:
-        raise ValueError(f"{name} must have shape {shape}, got shape {a.shape}")
-    if not np.all(np.isfinite(a)):
-        raise ValueError(f"{name} contains NaN or inf: {a}")
-    return a
 
 
 class CactoGoalEnv(GoalEnv):
@@ -155,10 +147,10 @@ class CactoGoalEnv(GoalEnv):
             raise ValueError(f"unknown reset options {unknown}; this env takes 'x0' and 'goal'")
         n = self.task.state_dim
         x0 = options.get("x0")
-        x0 = np.zeros(n, np.float32) if x0 is None else _vector(x0, "options['x0']", (n,))
+        x0 = np.zeros(n, np.float32) if x0 is None else check_array(x0, "options['x0']", (n,))
         g = options.get("goal")
         if g is not None:
-            g = _vector(g, "options['goal']", (goal.GOAL_DIM,))
+            g = check_array(g, "options['goal']", (goal.GOAL_DIM,))
             if not bool(_goal_is_feasible(self.params, g)):
                 raise ValueError(f"options['goal'] = {g.tolist()} is inside an obstacle; a goal must be outside them")
         given = (options.get("x0") is not None, g is not None)
@@ -171,7 +163,7 @@ class CactoGoalEnv(GoalEnv):
     def step(self, action):
         if self._state is None:
             raise RuntimeError("call reset() before step()")
-        a = _vector(action, "the action", (self.task.control_dim,))
+        a = check_array(action, "the action", (self.task.control_dim,))
         out = self._kernels.step(self.params, self._state, a, self._goal)
         self._state = out.result.state
         self._xs.append(np.asarray(self._state.x))

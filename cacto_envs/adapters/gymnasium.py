@@ -81,13 +81,19 @@ def _key_from_seed(seed: int) -> jax.Array:
     return jax.random.PRNGKey(np.uint32(seed % 2**32))
 
 
-def _check_actions(action: Any, shape: tuple[int, ...]) -> np.ndarray:
-    a = np.asarray(action, dtype=np.float32)
+def check_array(value: Any, name: str, shape: tuple[int, ...]) -> np.ndarray:
+    """``value`` as a float32 array of ``shape``, all finite (a ValueError naming ``name`` otherwise): the input
+    check of the envs' actions and reset options."""
+    a = np.asarray(value, dtype=np.float32)
     if a.shape != shape:
-        raise ValueError(f"expected an action of shape {shape}, got shape {a.shape}")
+        raise ValueError(f"{name} must have shape {shape}, got shape {a.shape}")
     if not np.all(np.isfinite(a)):
-        raise ValueError(f"the action contains NaN or inf: {a}")
+        raise ValueError(f"{name} contains NaN or inf: {a}")
     return a
+
+
+def _check_actions(action: Any, shape: tuple[int, ...]) -> np.ndarray:
+    return check_array(action, "the action", shape)
 
 
 class CactoEnv(gym.Env):
