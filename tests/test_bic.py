@@ -238,6 +238,7 @@ def test_phase_start_states_from_the_actor():
         CactoConfig().replace(start_source="replay")
 
 
+@pytest.mark.slow  # ~10 s each; the default run is at its 10-minute limit
 def test_rest_mixture_puts_the_chosen_share_at_rest_at_the_same_points():
     """fraction 0 is the identity; otherwise each state is, with probability f, the state at rest at its point
     (zero velocities, t = 0, the car's heading redrawn), the others untouched; deterministic under a key."""
@@ -290,6 +291,7 @@ def test_rest_mixture_keeps_a_state_it_cannot_place_and_refuses_tasks_without_re
             CactoConfig().replace(start_rest_fraction=bad)
 
 
+@pytest.mark.slow  # ~10 s each; the default run is at its 10-minute limit
 def test_phase_start_states_at_rest_in_every_phase_and_for_the_biased_draw():
     import gymnasium as gym
 
