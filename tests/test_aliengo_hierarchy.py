@@ -149,6 +149,7 @@ def test_an_obstacle_running_into_the_trunk_ends_the_episode():
     assert info["control_steps"] < 19  # it stopped at the control step of the collision
 
 
+@pytest.mark.slow
 def test_standing_at_the_target_is_a_success():
     env = hierarchy.AlienGoHierarchyEnv()
     env.reset(seed=0, options={"planner_state": _quiet_room(target=(0.1, 0.0))})

@@ -134,6 +134,7 @@ def test_cost_matches_hand_computed_values(x64):
     np.testing.assert_allclose(task.running_cost(x, u, params), 1e-2 * hand, rtol=1e-9)
 
 
+@pytest.mark.slow
 def test_naive_warm_start_stands_still(x64):
     task = cacto_envs.make_task(V0)
     params = task.default_params()
@@ -147,6 +148,7 @@ def test_naive_warm_start_stands_still(x64):
     assert np.isfinite(float(functional.objective(task, params, x0, us)))
 
 
+@pytest.mark.slow
 def test_start_distribution_rooms_and_feasibility():
     task = cacto_envs.make_task(V0)
     params = task.default_params()
@@ -335,6 +337,7 @@ def test_outcomes_collisions_reaching_and_the_receding_walk():
     assert rooms.shape == (5, 17)
 
 
+@pytest.mark.slow
 def test_plan_drawings_and_animation(tmp_path):
     from cacto_envs import planner_render
 

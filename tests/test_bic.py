@@ -35,6 +35,7 @@ class NowherePendulum(DampedPendulum):
         return jnp.asarray(False)
 
 
+@pytest.mark.slow
 def test_gaussian_nll_recovers_a_known_variance():
     """Errors e ~ N(0, sigma(x)^2) with sigma(x) = 0.2 + 0.8 x^2 on x in [-1, 1]: a SIREN std-critic trained on the
     NLL alone predicts exp(s(x)) ~ sigma(x)^2 (a 17x range) within 30% across the interval."""
@@ -131,6 +132,7 @@ def test_sampler_errors():
         sampling.select_highest(candidates, np.zeros(2), np.ones(2, bool), 1)
 
 
+@pytest.mark.slow
 def test_std_critic_phase_trains_the_std_critic_only():
     """run_std_updates lowers the NLL on the buffer and leaves the critic, target critic and actor untouched."""
     task = DampedPendulum()

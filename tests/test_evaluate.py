@@ -152,6 +152,7 @@ def test_policy_rollout_no_recompile_for_new_params(caplog):
     assert not np.allclose(first, second)
 
 
+@pytest.mark.slow
 def test_warmstart_costs_zero_policy_is_naive():
     task = cacto_envs.make_task("CactoSingleIntegrator-v0")
     x0s = hard_region_grid(task).x0s[:4]

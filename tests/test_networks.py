@@ -171,6 +171,7 @@ def test_linear_is_the_matmul_in_value_and_gradients(fan_out):
             np.testing.assert_allclose(np.asarray(got), np.asarray(want), rtol=1e-6, atol=1e-6)
 
 
+@pytest.mark.slow
 def test_the_losses_with_the_column_output_layer_match_the_plain_matmul(monkeypatch):
     """The Sobolev critic loss and the actor loss (the std-critic's is the critic's forward pass) and their weight
     gradients on a Dubins-car batch: the default (narrow output layers by columns, the critic's 1 and the

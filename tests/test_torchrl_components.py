@@ -273,6 +273,7 @@ def test_set_keys_and_soft_update():
 TINY = test_train.CONFIG
 
 
+@pytest.mark.slow
 def test_collector_yields_the_targets_with_keys_shapes_and_dtypes():
     tt = TorchTask(TASK_ID)
     task = tt.task
@@ -314,6 +315,7 @@ def test_collector_yields_the_targets_with_keys_shapes_and_dtypes():
         TrajOptCollector(tt, actor_module(actor), TINY)
 
 
+@pytest.mark.slow
 def test_a_tiny_torchrl_run_trains_resumes_and_acts_in_the_env(tmp_path):
     from torchrl.envs import GymEnv
     from torchrl.envs.utils import check_env_specs
