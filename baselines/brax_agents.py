@@ -47,6 +47,15 @@ Brax's clock around each ``training_epoch`` call (SAC: also the replay prefill),
 included (on jax 0.9.2 PPO compiles its epoch function twice, in epochs 1 and 2: a jax/brax quirk that a user
 pays, so it is counted). Excluded: the user callback, saving policies to ``run_dir``, Brax's evaluations and orbax
 checkpoint writes (SAC), reading parameters back, and Brax's host-side bookkeeping between epochs.
+
+Not resumable (``resumable = False``): a killed Brax run cannot be continued from our side. Brax's ``train``
+owns its loop and its state: the optimizer states, the env states, the PRNG key, the env-step counter (which its
+schedule of epochs and ``num_timesteps`` count from zero) and SAC's replay buffer live inside the jitted
+``training_epoch`` and are never handed to a host callback; its restore arguments (``restore_checkpoint_path``,
+``restore_params``) reload the networks' parameters only (normalizer, policy, value/Q), and start a new run from
+them: step 0, fresh optimizers, an empty replay buffer. That is a warm start, not a continuation of the run (and
+its budget), so ``train(..., resume=True)`` is refused and the benchmark runner restarts a killed Brax cell from
+scratch.
 """
 
 from __future__ import annotations
@@ -412,6 +421,7 @@ class _BraxBaseline(Baseline):
 
     library = "brax"
     policy_class = BraxPolicy
+    resumable = False  # Brax's train owns its loop and state (module docstring)
 
     def __init__(self, overrides: dict | None = None):
         overrides = dict(overrides or {})
@@ -444,11 +454,19 @@ class _BraxBaseline(Baseline):
         }
 
     def fit(
-        self, task_id: str, seed: int, budget: Budget, hyperparameters: dict, callback: Callback | None, run_dir
+        self,
+        task_id: str,
+        seed: int,
+        budget: Budget,
+        hyperparameters: dict,
+        callback: Callback | None,
+        run_dir,
+        saved=None,
     ) -> BraxPolicy:
         """Train with Brax (``seed`` is Brax's) until the budget is spent; returns the last checkpoint's policy.
 
-        See the module docstring for the hooks, the rounding of env steps and the wall-time stop.
+        See the module docstring for the hooks, the rounding of env steps and the wall-time stop. ``saved`` is
+        always None (not resumable).
 
         Raises:
           ValueError: an env-step budget that the batch structure cannot honour (SAC: not above the replay

@@ -38,6 +38,24 @@ actor-critic, of SAC's critics). ``Checkpoint.wall_seconds`` is training time: f
 construction and the env's JIT compilation included) minus the time spent at checkpoints (taking the snapshot,
 saving it to ``run_dir``, the user's callback).
 
+Resuming (``resumable = True``; :mod:`baselines.api` has the rule): with ``run_dir``, each checkpoint also saves
+the training state (``run_dir/state_<n>/``, renamed into place, and ``resume.json``), at the next rollout start
+after the checkpoint's callback (PPO: once the rollout under way is collected and trained on, so no collected
+data is lost; SAC: after the next step's gradient update), or at once when training ends there (a final
+checkpoint, a callback asking to stop):
+``model.zip`` (SB3's ``model.save``: the networks, their optimizers, ``num_timesteps``, SAC's entropy coefficient
+and its optimizer, the update count), ``replay_buffer.pkl`` (SAC, SAC + HER: ``save_replay_buffer``; it is
+written whole at every checkpoint, its allocated size: about 60 MB for the 1e6 transitions of the point mass's
+row, which stays in the scratch directory), ``vecnormalize.pkl`` (PPO: ``VecNormalize.save``, the running
+statistics) and ``rng.pkl`` (python's, numpy's and torch's global RNG states and the action space's); the
+counters (``resume.json``) are those at the save. A resume
+loads them (``PPO.load`` / ``SAC.load`` with the new env; ``load_replay_buffer``) and continues ``learn`` with
+``reset_num_timesteps=False`` to the same budget, its step and time budgets counted from the saved ones. It is a
+continuation, not the uninterrupted run bit for bit: the envs start new episodes (the episodes under way at the
+checkpoint are dropped, the new ones seeded ``seed + env_steps``); a PPO run stopped by its callback drops the
+part of the rollout collected before that checkpoint (those env steps stay counted), and SB3's episode
+statistics start anew.
+
 Policies: the policy given to a callback (and returned by ``train``) is a snapshot of the model at that moment
 (an SB3 save/load round trip in memory, plus a copy of the ``VecNormalize`` statistics), so later training does
 not change it. :meth:`SB3Policy.save` writes a directory with ``model.zip`` (a normal SB3 zip:
@@ -52,6 +70,7 @@ import io
 import json
 import os
 import pickle
+import random
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -68,7 +87,17 @@ from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
 
 import cacto_envs
-from baselines.api import EPISODE_DISCOUNT, Baseline, Budget, Callback, Checkpoint, Policy, TrainingClock
+from baselines.api import (
+    EPISODE_DISCOUNT,
+    Baseline,
+    Budget,
+    Callback,
+    Checkpoint,
+    Policy,
+    SavedProgress,
+    TrainingClock,
+    save_state,
+)
 
 # ---- the hyperparameter table ------------------------------------------------------------------------------------
 
@@ -163,6 +192,9 @@ _OWN_KEYS = ("n_envs", "normalize", "torch_num_threads")
 _MODEL_FILE = "model.zip"
 _VECNORM_FILE = "vecnormalize.pkl"
 _META_FILE = "policy.json"
+#: a training state's files besides model.zip and vecnormalize.pkl (see the module docstring)
+_BUFFER_FILE = "replay_buffer.pkl"
+_RNG_FILE = "rng.pkl"
 
 
 def resolve_hyperparameters(algorithm: str, task_id: str) -> dict:
@@ -333,6 +365,41 @@ def _snapshot(model: BaseAlgorithm, algorithm: str, task_id: str, vec_normalize:
     return SB3Policy(clone, algorithm, task_id, vec_normalize)
 
 
+# ---- training states (resume) ----------------------------------------------------------------------------------
+
+
+def _write_training_state(out: Path, model: BaseAlgorithm, vec_normalize: VecNormalize | None) -> None:
+    """The files of a training state (module docstring) into the directory ``out``."""
+    model.save(out / _MODEL_FILE)
+    if getattr(model, "replay_buffer", None) is not None:
+        model.save_replay_buffer(out / _BUFFER_FILE)
+    if vec_normalize is not None:
+        vec_normalize.save(str(out / _VECNORM_FILE))
+    space = model.action_space
+    rng = {
+        "python": random.getstate(),
+        "numpy": np.random.get_state(),
+        "torch": torch.get_rng_state(),
+        "action_space": space.np_random.bit_generator.state if space is not None else None,
+    }
+    (out / _RNG_FILE).write_bytes(pickle.dumps(rng))
+
+
+def _load_training_state(algorithm: str, state_dir: Path, venv) -> BaseAlgorithm:
+    """The model of a training state, on ``venv``, with its replay buffer and the saved RNG states."""
+    model = _ALGORITHMS[algorithm].load(state_dir / _MODEL_FILE, env=venv, device="cpu")
+    if (state_dir / _BUFFER_FILE).is_file():
+        model.load_replay_buffer(state_dir / _BUFFER_FILE)
+    model._last_obs = None  # saved with the model; the new envs start new episodes (learn resets them)
+    rng = pickle.loads((state_dir / _RNG_FILE).read_bytes())
+    random.setstate(rng["python"])
+    np.random.set_state(rng["numpy"])
+    torch.set_rng_state(rng["torch"])
+    if rng["action_space"] is not None:
+        model.action_space.np_random.bit_generator.state = rng["action_space"]
+    return model
+
+
 # ---- budget and checkpoints ----------------------------------------------------------------------------------------
 
 
@@ -351,6 +418,9 @@ class _BudgetCallback(BaseCallback):
       snapshot: model -> an independent policy of it (``SB3Baseline.snapshot`` with the run's task and
         VecNormalize).
       updates: a one-element list, incremented by an optimizer hook (the gradient steps so far).
+      save_training_state: ``save_training_state(counters, checkpoints passed)``, or None: called at the rollout
+        start after a checkpoint, or at once when training ends at the checkpoint (final, or stopped).
+      passed: the intermediate checkpoints already passed (a resumed run's).
     """
 
     def __init__(
@@ -361,10 +431,12 @@ class _BudgetCallback(BaseCallback):
         run_dir: Path | None,
         snapshot: Callable[[BaseAlgorithm], Policy],
         updates: list[int],
+        save_training_state: Callable[[Checkpoint, int], None] | None = None,
+        passed: int = 0,
     ):
         super().__init__(verbose=0)
         self.budget, self.clock, self.user_callback, self.run_dir = budget, clock, user_callback, run_dir
-        self.snapshot, self.updates = snapshot, updates
+        self.snapshot, self.updates, self.save_training_state = snapshot, updates, save_training_state
         steps = budget.checkpoint_steps()
         if steps is not None:
             self._targets = [float(s) for s in steps[:-1]]  # the last one is the end: the final checkpoint
@@ -373,7 +445,9 @@ class _BudgetCallback(BaseCallback):
             k = budget.checkpoints
             self._targets = [budget.wall_seconds * (i + 1) / k for i in range(k - 1)]
             self._by_steps = False
-        self._next = 0
+        self._next = passed
+        self._calls = passed  # the checkpoints called back (a resumed run's count on)
+        self._pending = False  # a checkpoint's training state waits for the next rollout start
         self.checkpoints: list[Checkpoint] = []
         self.policy_at_stop: Policy | None = None
         self.finished = False  # a final checkpoint ran, or the user callback stopped training
@@ -396,6 +470,13 @@ class _BudgetCallback(BaseCallback):
             return False
         return True
 
+    def _on_rollout_start(self) -> None:
+        if self._pending:
+            self._pending = False
+            with self.clock.paused():
+                counters = Checkpoint(int(self.num_timesteps), int(self.updates[0]), self.clock.elapsed())
+                self.save_training_state(counters, self._calls)
+
     def checkpoint(self, wall: float, final: bool) -> bool:
         """Snapshot, save to run_dir, call the user; returns whether the user asked to stop."""
         with self.clock.paused():
@@ -404,6 +485,12 @@ class _BudgetCallback(BaseCallback):
             if self.run_dir is not None:
                 policy.save(self.run_dir / f"policy_{ckpt.env_steps}")
             stop = bool(self.user_callback(ckpt, policy)) if self.user_callback is not None else False
+            self._calls += 1
+            if self.save_training_state is not None:
+                if final or stop:  # training ends here
+                    self.save_training_state(ckpt, self._calls)
+                else:
+                    self._pending = True
             self.checkpoints.append(ckpt)
             self.policy_at_stop = policy
             self.finished = final or stop
@@ -422,6 +509,7 @@ class SB3Baseline(Baseline):
 
     library = "stable-baselines3"
     policy_class = SB3Policy
+    resumable = True
 
     def train_env_id(self, task_id: str) -> str:
         """The Gymnasium id trained on for ``task_id`` (here the task's own env)."""
@@ -445,7 +533,14 @@ class SB3Baseline(Baseline):
         return resolve_hyperparameters(self.algorithm, task_id)
 
     def fit(
-        self, task_id: str, seed: int, budget: Budget, hyperparameters: dict, callback: Callback | None, run_dir
+        self,
+        task_id: str,
+        seed: int,
+        budget: Budget,
+        hyperparameters: dict,
+        callback: Callback | None,
+        run_dir,
+        saved: SavedProgress | None = None,
     ) -> Policy:
         """Train SB3's algorithm on ``task_id`` until the budget is spent (see the module docstring).
 
@@ -459,12 +554,13 @@ class SB3Baseline(Baseline):
           callback: ``callback(Checkpoint, SB3Policy)`` at each checkpoint, the last with ``final=True``;
             returning True stops training (that checkpoint is then the last one). Its time is not training time.
           run_dir: when given, each checkpoint's policy is first saved as ``run_dir/policy_<env_steps>``
-            (:meth:`SB3Policy.save`).
+            (:meth:`SB3Policy.save`), and after the callback the training state (module docstring).
+          saved: the training state in ``run_dir`` to continue (``train(..., resume=True)``), or None.
 
         Returns:
           The policy at the end of training (a snapshot, as given to the last callback).
         """
-        clock = TrainingClock()
+        clock = TrainingClock(saved.wall_seconds if saved is not None else 0.0)
         hp = hyperparameters
         threads = torch.get_num_threads()
         if hp.get("torch_num_threads"):
@@ -472,19 +568,29 @@ class SB3Baseline(Baseline):
         venv = None
         handle = None
         try:
+            state_dir = None if saved is None else run_dir / saved.state
+            env_seed = seed if saved is None else seed + saved.env_steps  # new episodes, not the opening ones again
             venv = make_vec_env(
-                self.train_env_id(task_id), n_envs=int(hp["n_envs"]), seed=seed, vec_env_cls=DummyVecEnv
+                self.train_env_id(task_id), n_envs=int(hp["n_envs"]), seed=env_seed, vec_env_cls=DummyVecEnv
             )
             vec_normalize = None
             if hp.get("normalize"):
-                vec_normalize = venv = VecNormalize(venv, gamma=hp["gamma"], **hp["normalize"])
-            kwargs = self.model_kwargs(hp)
-            policy_kwargs = dict(hp["policy_kwargs"])
-            if "activation_fn" in policy_kwargs:
-                policy_kwargs["activation_fn"] = _ACTIVATIONS[policy_kwargs["activation_fn"]]
-            model = _ALGORITHMS[self.algorithm](env=venv, seed=seed, policy_kwargs=policy_kwargs, verbose=0, **kwargs)
+                if state_dir is not None:
+                    vec_normalize = venv = VecNormalize.load(str(state_dir / _VECNORM_FILE), venv)
+                else:
+                    vec_normalize = venv = VecNormalize(venv, gamma=hp["gamma"], **hp["normalize"])
+            if state_dir is None:
+                kwargs = self.model_kwargs(hp)
+                policy_kwargs = dict(hp["policy_kwargs"])
+                if "activation_fn" in policy_kwargs:
+                    policy_kwargs["activation_fn"] = _ACTIVATIONS[policy_kwargs["activation_fn"]]
+                model = _ALGORITHMS[self.algorithm](
+                    env=venv, seed=seed, policy_kwargs=policy_kwargs, verbose=0, **kwargs
+                )
+            else:
+                model = _load_training_state(self.algorithm, state_dir, venv)
 
-            updates = [0]
+            updates = [0 if saved is None else saved.updates]
 
             def count(*_):
                 updates[0] += 1
@@ -492,10 +598,22 @@ class SB3Baseline(Baseline):
             optimizer = model.policy.optimizer if self.algorithm == "ppo" else model.critic.optimizer
             handle = optimizer.register_step_post_hook(count)
             snapshot = lambda m: self.snapshot(m, task_id, vec_normalize)  # noqa: E731
-            stopper = _BudgetCallback(budget, clock, callback, run_dir, snapshot, updates)
-            # the callback ends training at the budget; SB3's own step limit is only a backstop
-            total = budget.env_steps if budget.env_steps is not None else 2**62
-            model.learn(total_timesteps=total, callback=stopper, progress_bar=False)
+            save = None
+            if run_dir is not None:
+
+                def save(counters: Checkpoint, passed: int) -> None:
+                    write = lambda d: _write_training_state(d, model, vec_normalize)  # noqa: E731
+                    save_state(run_dir, self.name, task_id, seed, counters, passed, write)
+
+            passed = 0 if saved is None else saved.checkpoints_passed
+            stopper = _BudgetCallback(budget, clock, callback, run_dir, snapshot, updates, save, passed)
+            # the callback ends training at the budget; SB3's own step limit is only a backstop (a resumed model
+            # counts it from its saved num_timesteps: reset_num_timesteps=False adds them)
+            start = int(model.num_timesteps)
+            total = budget.env_steps - start if budget.env_steps is not None else 2**62
+            model.learn(
+                total_timesteps=max(1, total), callback=stopper, progress_bar=False, reset_num_timesteps=saved is None
+            )
             if not stopper.finished:  # SB3 stopped by itself (not expected): the end still gets its final checkpoint
                 stopper.checkpoint(clock.elapsed(), final=True)
             return stopper.policy_at_stop

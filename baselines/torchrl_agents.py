@@ -53,6 +53,17 @@ several checkpoint steps, one callback covers them). For a budget smaller than o
 PPO's ``mini_batch_size``) are cut to the budget; the values actually used are written to
 ``run_dir/hyperparameters.json`` and into each saved policy. A callback returning True ends training at once (no
 further callback); the final callback (``final=True``) comes when a budget is reached.
+
+Resuming (``resumable = True``; :mod:`baselines.api` has the rule): with ``run_dir``, each checkpoint (a batch
+boundary) also saves the training state after its callback, ``run_dir/state_<n>/state.pt`` (renamed into place;
+``resume.json``): the loss module's ``state_dict`` (actor, critic(s), SAC's target critics and temperature), the
+optimizers', the collector's (its frame count, so SAC's random phase is not redone, and the env transforms' state:
+PPO's VecNormV2 statistics), SAC's replay buffer (``ReplayBuffer.state_dict``: its storage as allocated, i.e.
+``buffer_size`` transitions of ~15 floats, about 60 MB for 1e6; ``buffer_size`` is cut to ``env_steps`` + one
+batch under an env-step budget) and the torch RNG state. PPO's buffer holds one batch and is refilled from the next
+one, so nothing of it is lost. A resume rebuilds the pieces, loads the states and goes on to the same budget
+(resume with the same budget: the batch and buffer sizes derive from it); what it loses: the envs start new
+episodes (those under way at the checkpoint are dropped; the env is seeded ``seed + env_steps``).
 """
 
 from __future__ import annotations
@@ -80,7 +91,17 @@ from torchrl.objectives import ClipPPOLoss, SACLoss, SoftUpdate
 from torchrl.objectives.value import GAE
 
 import cacto_envs  # noqa: F401  (registers the Cacto* Gymnasium ids)
-from baselines.api import EPISODE_DISCOUNT, Baseline, Budget, Callback, Checkpoint, Policy, TrainingClock
+from baselines.api import (
+    EPISODE_DISCOUNT,
+    Baseline,
+    Budget,
+    Callback,
+    Checkpoint,
+    Policy,
+    SavedProgress,
+    TrainingClock,
+    save_state,
+)
 from cacto_envs.registry import task_spec
 
 # ---- the hyperparameter table ------------------------------------------------------------------------------------
@@ -391,7 +412,7 @@ class TorchRLPolicy(Policy):
 class _Schedule:
     """When a run checkpoints and stops, for one Budget (see the module docstring)."""
 
-    def __init__(self, budget: Budget, clock: TrainingClock):
+    def __init__(self, budget: Budget, clock: TrainingClock, passed: int = 0):
         self.budget = budget
         self.clock = clock
         steps = budget.checkpoint_steps()
@@ -400,6 +421,13 @@ class _Schedule:
         else:
             n = budget.checkpoints
             self._marks, self._by_steps = [budget.wall_seconds * (i + 1) / n for i in range(n)], False
+        del self._marks[:passed]  # a resumed run's checkpoints already passed
+        self._count = len(self._marks) + passed
+
+    @property
+    def passed(self) -> int:
+        """The checkpoint marks passed so far (a resumed run's included)."""
+        return self._count - len(self._marks)
 
     def wall_over(self) -> bool:
         return self.budget.wall_seconds is not None and self.clock.elapsed() >= self.budget.wall_seconds
@@ -425,6 +453,37 @@ class _Schedule:
         if self.budget.wall_seconds is not None:
             fractions.append(self.clock.elapsed() / self.budget.wall_seconds)
         return min(1.0, max(fractions))
+
+
+_STATE_FILE = "state.pt"
+
+
+def _write_training_state(out: Path, parts: dict) -> None:
+    """A training state (module docstring) as ``out/state.pt``; ``parts`` are :meth:`_TorchRLBaseline._build`'s
+    pieces with the collector."""
+    collector_state = dict(parts["collector"].state_dict())
+    collector_state.pop("policy_state_dict", None)  # the loss module's state holds the actor
+    buffer = parts.get("buffer")
+    state = {
+        "loss": parts["loss"].state_dict(),
+        "optimizers": [o.state_dict() for o in parts["optimizers"]],
+        "collector": collector_state,
+        "buffer": None if buffer is None else buffer.state_dict(),
+        "torch_rng": torch.get_rng_state(),
+    }
+    torch.save(state, out / _STATE_FILE)
+
+
+def _load_training_state(state_dir: Path, parts: dict) -> None:
+    """Load :func:`_write_training_state`'s file into freshly built pieces (and the torch RNG)."""
+    state = torch.load(state_dir / _STATE_FILE, map_location="cpu", weights_only=False)  # our own file
+    parts["loss"].load_state_dict(state["loss"])
+    for optimizer, optimizer_state in zip(parts["optimizers"], state["optimizers"], strict=True):
+        optimizer.load_state_dict(optimizer_state)
+    parts["collector"].load_state_dict(state["collector"], strict=False)
+    if state["buffer"] is not None:
+        parts["buffer"].load_state_dict(state["buffer"])
+    torch.set_rng_state(state["torch_rng"])
 
 
 def _check_task(task_id: str) -> None:
@@ -468,6 +527,7 @@ class _TorchRLBaseline(Baseline):
     library = "torchrl"
     policy_class = TorchRLPolicy
     algorithm = ""
+    resumable = True
 
     def __init__(self, overrides: dict | None = None):
         known = HYPERPARAMS[self.algorithm]["defaults"]
@@ -497,7 +557,14 @@ class _TorchRLBaseline(Baseline):
         return hp
 
     def fit(
-        self, task_id: str, seed: int, budget: Budget, hyperparameters: dict, callback: Callback | None, run_dir
+        self,
+        task_id: str,
+        seed: int,
+        budget: Budget,
+        hyperparameters: dict,
+        callback: Callback | None,
+        run_dir,
+        saved: SavedProgress | None = None,
     ) -> TorchRLPolicy:
         """Train on ``task_id`` until ``budget`` is spent (see the module docstring and :mod:`baselines.api`).
 
@@ -509,7 +576,9 @@ class _TorchRLBaseline(Baseline):
           hyperparameters: the resolved row (:meth:`hyperparameters`).
           callback: called as ``callback(Checkpoint, TorchRLPolicy)`` at each checkpoint; returning True stops.
           run_dir: when given, ``hyperparameters.json`` (the values used) and each checkpoint's policy
-            (``policy_<env_steps>/``, see :meth:`TorchRLPolicy.save`) are written there.
+            (``policy_<env_steps>/``, see :meth:`TorchRLPolicy.save`) are written there, and after each callback the
+            training state (module docstring).
+          saved: the training state in ``run_dir`` to continue (``train(..., resume=True)``), or None.
 
         Returns:
           The policy at the last checkpoint (final, or the one whose callback stopped training).
@@ -523,18 +592,21 @@ class _TorchRLBaseline(Baseline):
             with torch.random.fork_rng(devices=[]), warnings.catch_warnings():
                 warnings.filterwarnings("ignore", message="Support of VecNormV2 for containers with non-empty")
                 torch.manual_seed(seed)
-                return self._train(task_id, seed, budget, hp, callback, run_dir)
+                return self._train(task_id, seed, budget, hp, callback, run_dir, saved)
         finally:
             torch.set_num_threads(threads)
 
-    def _train(self, task_id, seed, budget, hp, callback, run_dir) -> TorchRLPolicy:
-        clock = TrainingClock()
-        schedule = _Schedule(budget, clock)
+    def _train(self, task_id, seed, budget, hp, callback, run_dir, saved=None) -> TorchRLPolicy:
+        clock = TrainingClock(0.0 if saved is None else saved.wall_seconds)
+        schedule = _Schedule(budget, clock, 0 if saved is None else saved.checkpoints_passed)
         env, vecnorm = _make_env(task_id, hp)
-        env.set_seed(seed)
+        env.set_seed(seed if saved is None else seed + saved.env_steps)  # a resume: new episodes
         obs_dim = env.observation_spec["observation"].shape[-1]
         m = env.action_spec_unbatched.shape[-1]
         state = {"env_steps": 0, "updates": 0, "policy": None}
+        if saved is not None:
+            state["env_steps"], state["updates"] = saved.env_steps, saved.updates
+        parts = {}
 
         def checkpoint(actor_net: torch.nn.Module, net: dict, final: bool) -> bool:
             wall = clock.elapsed()
@@ -549,10 +621,17 @@ class _TorchRLBaseline(Baseline):
                 ckpt = Checkpoint(
                     env_steps=state["env_steps"], updates=state["updates"], wall_seconds=wall, final=final
                 )
-                return bool(callback(ckpt, policy)) if callback is not None else False
+                stop = bool(callback(ckpt, policy)) if callback is not None else False
+                if run_dir is not None:
+                    write = lambda d: _write_training_state(d, parts)  # noqa: E731
+                    save_state(run_dir, self.name, task_id, seed, ckpt, schedule.passed, write)
+                return stop
 
         try:
-            actor_net, net, collector, learn = self._build(env, obs_dim, m, hp, schedule, state)
+            actor_net, net, collector, learn, pieces = self._build(env, obs_dim, m, hp, schedule, state)
+            parts.update(pieces, collector=collector)
+            if saved is not None:
+                _load_training_state(run_dir / saved.state, parts)
             try:
                 for data in collector:
                     learn(data)
@@ -567,7 +646,8 @@ class _TorchRLBaseline(Baseline):
         return state["policy"]
 
     def _build(self, env, obs_dim: int, m: int, hp: dict, schedule: _Schedule, state: dict):
-        """The algorithm's pieces: (actor module, its ``net`` entry, the collector, ``learn(batch)``).
+        """The algorithm's pieces: (actor module, its ``net`` entry, the collector, ``learn(batch)``, the pieces
+        of its training state: {"loss": the loss module, "optimizers": [...], "buffer": a buffer to keep or None}).
 
         ``learn`` counts the batch's env steps into ``state["env_steps"]`` and its gradient steps into
         ``state["updates"]``, and updates the networks from it.
@@ -653,7 +733,7 @@ class TorchRLPPO(_TorchRLBaseline):
                     critic_optim.zero_grad(set_to_none=True)
                     state["updates"] += 1
 
-        return actor_net, net, collector, learn
+        return actor_net, net, collector, learn, {"loss": loss_module, "optimizers": [actor_optim, critic_optim]}
 
 
 # ---- SAC -------------------------------------------------------------------------------------------------------
@@ -728,7 +808,7 @@ class TorchRLSAC(_TorchRLBaseline):
                 target_updater.step()
                 state["updates"] += 1
 
-        return actor_net, net, collector, learn
+        return actor_net, net, collector, learn, {"loss": loss_module, "optimizers": optimizers, "buffer": buffer}
 
 
 __all__ = ["HYPERPARAMS", "SOURCES", "TorchRLPPO", "TorchRLSAC", "TorchRLPolicy"]

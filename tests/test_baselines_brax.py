@@ -211,3 +211,11 @@ def test_jax_policy_drives_cacto_rollouts(tmp_path):
         policy_rollout(task, policy, x0s, host=True),
         atol=1e-5,
     )
+
+
+@pytest.mark.parametrize("cls", [BraxPPO, BraxSAC])
+def test_brax_is_not_resumable(cls, tmp_path):
+    """Brax's train owns its loop and state (the module docstring): a resume is refused before any training."""
+    assert cls.resumable is False
+    with pytest.raises(ValueError, match="cannot resume"):
+        cls().train("CactoToy1D-v0", 0, Budget(env_steps=1000), run_dir=tmp_path, resume=True)

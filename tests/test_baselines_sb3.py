@@ -5,6 +5,7 @@ Runs are tiny (a few hundred env steps on CactoToy1D-v0): these test the plumbin
 row for the task (fewer envs, short rollouts, small nets, an early learning start); the interface is unchanged.
 """
 
+import contextlib
 import json
 import time
 
@@ -14,7 +15,7 @@ import pytest
 from stable_baselines3 import PPO, SAC
 
 from baselines import registry
-from baselines.api import Budget, Checkpoint, Policy
+from baselines.api import Budget, Checkpoint, Policy, saved_progress
 from baselines.sb3_agents import HYPERPARAMS, SB3PPO, SB3SAC, SB3Policy, resolve_hyperparameters
 
 TASK = "CactoToy1D-v0"  # obs_dim 2, m = 1, horizon 100
@@ -132,9 +133,10 @@ def test_save_load_and_run_dir(runs, algo, tmp_path):
     np.testing.assert_array_equal(loaded.act(obs), policy.act(obs))
     assert json.loads((saved / "policy.json").read_text())["algorithm"] == algo
 
-    # run_dir: one directory per checkpoint, each loadable with the actions its callback saw
-    names = sorted(p.name for p in run_dir.iterdir())
+    # run_dir: one directory per checkpoint, each loadable with the actions its callback saw, and the training state
+    names = sorted(p.name for p in run_dir.iterdir() if p.name.startswith("policy_"))
     assert names == sorted(f"policy_{s}" for s in budget.checkpoint_steps())
+    assert saved_progress(run_dir).final and len(list(run_dir.glob("state_*"))) == 1
     for ckpt, _, actions in rec.calls:
         again = SB3Policy.load(run_dir / f"policy_{ckpt.env_steps}", TASK)
         np.testing.assert_array_equal(again.act(obs), actions)
@@ -160,8 +162,59 @@ def test_callback_returning_true_stops_training(cls, monkeypatch, tmp_path):
     assert len(rec.calls) == 1
     ckpt = rec.calls[0][0]
     assert ckpt.env_steps == 200 and not ckpt.final
-    assert [p.name for p in tmp_path.iterdir()] == ["policy_200"]
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["policy_200", "resume.json", "state_1"]
     np.testing.assert_array_equal(policy.act(observations()), rec.calls[0][2])
+
+
+class _Killed(Exception):
+    """The process dying (simulated: raised from the callback, so nothing after it runs)."""
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+@pytest.mark.parametrize("how", ["killed", "stopped"])
+def test_a_stopped_run_resumes_to_the_same_checkpoints(runs, algo, how, monkeypatch, tmp_path):
+    """Killed during the 2nd checkpoint's callback (it comes again), or stopped by the 1st callback returning True;
+    resumed with the same command it calls back at the uninterrupted run's remaining checkpoints, counting on from
+    the saved env steps, updates and training seconds."""
+    tiny_rows(monkeypatch)
+    baseline, _, rec, _, budget = runs[algo]
+    full = [c for c, _, _ in rec.calls]
+    before = []
+
+    def callback(ckpt, policy):
+        if how == "killed" and before:
+            raise _Killed
+        before.append(ckpt)
+        return how == "stopped"
+
+    with pytest.raises(_Killed) if how == "killed" else contextlib.nullcontext():
+        type(baseline)().train(TASK, seed=0, budget=budget, callback=callback, run_dir=tmp_path)
+    saved = saved_progress(tmp_path)
+    assert saved.checkpoints_passed == 1 and not saved.final and saved.env_steps >= before[0].env_steps
+    after = []
+    type(baseline)().train(TASK, 0, budget, callback=lambda c, p: after.append(c), run_dir=tmp_path, resume=True)
+    steps = [c.env_steps for c in before + after]
+    assert steps == [c.env_steps for c in full] and [c.final for c in before + after] == [c.final for c in full]
+    assert after[0].wall_seconds >= saved.wall_seconds and after[0].updates >= saved.updates
+    if how == "killed":  # saved at the next rollout start: nothing collected is lost, the counts are the full run's
+        assert [c.updates for c in before + after] == [c.updates for c in full]
+    assert saved_progress(tmp_path).final
+    # a finished run resumed: its final policy, no training, no callback
+    done = type(baseline)().train(
+        TASK, 0, budget, callback=lambda c, p: pytest.fail("called"), run_dir=tmp_path, resume=True
+    )
+    np.testing.assert_array_equal(
+        done.act(observations()), SB3Policy.load(tmp_path / f"policy_{steps[-1]}", TASK).act(observations())
+    )
+
+
+def test_resume_needs_its_own_run(runs, tmp_path):
+    _, _, _, run_dir, budget = runs["ppo"]
+    with pytest.raises(ValueError, match="needs the run_dir"):
+        SB3PPO().train(TASK, 0, budget, resume=True)
+    with pytest.raises(ValueError, match="seed 0, not of sb3-ppo on CactoToy1D-v0 seed 1"):
+        SB3PPO().train(TASK, 1, budget, run_dir=run_dir, resume=True)
+    assert SB3PPO.resumable and SB3SAC.resumable
 
 
 def test_env_steps_round_up_to_whole_vector_steps(monkeypatch):

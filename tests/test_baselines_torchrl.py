@@ -7,6 +7,7 @@ read it."""
 from __future__ import annotations
 
 import json
+import shutil
 import time
 
 import gymnasium as gym
@@ -16,7 +17,7 @@ import torch
 
 import cacto_envs
 from baselines import registry
-from baselines.api import Baseline, Budget, Checkpoint
+from baselines.api import Baseline, Budget, Checkpoint, saved_progress
 from baselines.torchrl_agents import HYPERPARAMS, SOURCES, TorchRLPolicy, TorchRLPPO, TorchRLSAC
 
 TOY = "CactoToy1D-v0"
@@ -124,6 +125,46 @@ def test_callback_returning_true_stops_training():
         policy = baseline.train(task_id, 1, Budget(env_steps=100_000, checkpoints=1000), callback=callback)
         assert len(calls) == 1 and calls[0][0].env_steps == hp["frames_per_batch"] and not calls[0][0].final
         assert policy is calls[0][1]
+
+
+class _Killed(Exception):
+    """The process dying (simulated: raised from the callback, so nothing after it runs)."""
+
+
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_a_killed_run_resumes_to_the_same_checkpoints_from_the_saved_weights(algo, request, tmp_path):
+    """Killed during the 2nd checkpoint's callback; resumed it calls back at the uninterrupted run's remaining
+    checkpoints with its counters; resumed without updates (PPO: learning rate 0; SAC: a longer random phase; the
+    saved optimizers keep SAC's rates) its policies have the saved checkpoint's weights."""
+    full = request.getfixturevalue(f"{algo}_run")
+    cls, hp = {"ppo": (TorchRLPPO, PPO_SMALL), "sac": (TorchRLSAC, SAC_SMALL)}[algo]
+    task_id, budget = full["task_id"], Budget(env_steps=300, checkpoints=3)
+    before = []
+
+    def killed(ckpt, policy):
+        if before:
+            raise _Killed
+        before.append(ckpt)
+
+    with pytest.raises(_Killed):
+        cls(hp).train(task_id, 0, budget, callback=killed, run_dir=tmp_path / "a")
+    saved = saved_progress(tmp_path / "a")
+    assert (saved.env_steps, saved.checkpoints_passed, saved.final) == (100, 1, False)
+    shutil.copytree(tmp_path / "a", tmp_path / "b")
+    after = []
+    cls(hp).train(task_id, 0, budget, callback=lambda c, p: after.append(c), run_dir=tmp_path / "a", resume=True)
+    assert [(c.env_steps, c.updates, c.final) for c in before + after] == [
+        (c.env_steps, c.updates, c.final) for c, _, _ in full["calls"]
+    ]
+    assert after[0].wall_seconds > saved.wall_seconds
+    assert saved_progress(tmp_path / "a").final and len(list((tmp_path / "a").glob("state_*"))) == 1
+
+    frozen, policies = cls({**hp, **({"lr": 0.0} if algo == "ppo" else {"init_random_frames": 300})}), []
+    frozen.train(task_id, 0, budget, callback=lambda c, p: policies.append(p), run_dir=tmp_path / "b", resume=True)
+    trained = TorchRLPolicy.load(tmp_path / "b" / "policy_100", task_id)._module.state_dict()
+    for policy in policies[:1] if algo == "sac" else policies:  # SAC's update after the last batch is not frozen
+        resumed = policy._module.state_dict()
+        assert all(torch.equal(resumed[k], trained[k]) for k in trained)
 
 
 def test_wall_budget_checkpoints_in_time_and_ends_with_final():
