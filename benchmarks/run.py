@@ -16,9 +16,23 @@ so a CACTO cell trains a little less than its nominal budget (the rows report tr
 
 Cells are stored in ``benchmarks/results/runs/<suite>/<cell>.json`` (atomically: a temporary file, then a
 rename) with provenance (git commit and dirty flag, package versions, device, load) and the resolved config or
-hyperparameters. A stored cell is never run again (delete its JSON to rerun it); a killed cell left nothing in
-the results and restarts cleanly (its scratch directory under ``out/run/`` is wiped first; a CACTO cell resumes
-from its checkpoints, which is the same run bit for bit). A finished cell's scratch directory is removed.
+hyperparameters. A stored cell is never run again (delete its JSON to rerun it). A killed cell left nothing in the
+results, and the same command continues it from its scratch directory under ``out/run/<suite>/<cell>/``:
+  - a CACTO cell resumes from its run's checkpoints (the same run bit for bit);
+  - a baseline whose backend is resumable (``Baseline.resumable``: SB3 PPO, SAC, SAC + HER; TorchRL PPO, SAC)
+    resumes from the training state it saved at its last checkpoint (``baselines.api``), with the curve rows
+    evaluated so far (``curve.json`` in the scratch directory, written atomically at each checkpoint, before the
+    baseline saves its state; the rows past the state's env steps are dropped and evaluated again), so the stored
+    curve is the whole run's;
+  - a Brax cell (not resumable: Brax's ``train`` owns its loop) restarts from scratch, its scratch directory wiped
+    first, and says so.
+A finished cell's scratch directory is removed; its final policy is kept beside its JSON,
+``<cell>.policy/``, when it is at most ``KEEP_POLICY_BYTES`` (a baseline's last checkpoint policy, in its backend's
+format; a JAX CACTO cell's run snapshot, ``cacto_algo.snapshot``; the JSON's ``policy`` entry names it, or says
+why not; a Ray cell's comes back with its result), and ``--reevaluate`` evaluates the stored cells again from it:
+
+    python -m benchmarks.run --suite pointmass-paper --reevaluate    # stored vs re-evaluated final scores
+
 Cells run in fresh subprocesses; a cell whose budget names ``cores`` is pinned to that many cores of its own (CPU
 affinity), as many cells at once as the cores allow, so a wall-time budget buys the same compute in every cell
 (``--workers`` may lower that; cells without a core budget run one per 2 cores, unpinned), or as Ray tasks on a cluster
@@ -46,6 +60,10 @@ from benchmarks.suites import CACTO_ALGOS, REFERENCE_ALGOS, TORCHRL_CACTO, CellB
 
 RESULTS = Path(__file__).resolve().parent / "results" / "runs"
 WORK = Path("out/run")
+#: a resumable baseline cell's curve rows so far, in its scratch directory
+CURVE_FILE = "curve.json"
+#: a finished cell's final policy is kept beside its JSON when it is at most this big (else the JSON says so)
+KEEP_POLICY_BYTES = 1_000_000
 
 
 @dataclasses.dataclass(frozen=True)
@@ -151,6 +169,19 @@ def _run_reference(cell: Cell, task, params, evalset) -> tuple[list, dict]:
     return [_row(evaluate.score(result, evalset.reference), result, 0.0, 0)], {}
 
 
+def _cacto_row(m: dict, pol: dict, eval_seconds: float) -> dict:
+    """The curve row of a CACTO metrics row ``m`` whose evaluation is ``pol`` (``eval_seconds``: the evaluations'
+    time so far, taken out of the training time)."""
+    row = {
+        "wall_seconds": m["wall_seconds"] - eval_seconds,
+        "samples": m["to_problems"],
+        **{k: pol[k] for k in ("mean_cost", "best_basin_rate", "gap_closed", "success_rate", "n")},
+        "policy_alone_cost": pol["policy_alone_cost"],
+        "updates": m["updates"],
+    }
+    return {k: (np.nan if v is None else v) for k, v in row.items()}
+
+
 def _run_cacto(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dict]:
     from cacto_algo.config import CactoConfig
     from cacto_algo.training import train
@@ -169,40 +200,93 @@ def _run_cacto(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dic
             continue
         pol = m["eval"]["policy"]
         eval_seconds += pol.get("seconds") or 0.0
-        row = {
-            "wall_seconds": m["wall_seconds"] - eval_seconds,
-            "samples": m["to_problems"],
-            **{k: pol[k] for k in ("mean_cost", "best_basin_rate", "gap_closed", "success_rate", "n")},
-            "policy_alone_cost": pol["policy_alone_cost"],
-            "updates": m["updates"],
-        }
-        rows.append({k: (np.nan if v is None else v) for k, v in row.items()})
+        rows.append(_cacto_row(m, pol, eval_seconds))
         _progress(cell, rows[-1])
     return rows, config.to_dict()
 
 
 def _run_baseline(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dict]:
     from baselines import registry
-    from baselines.api import Budget
+    from baselines.api import Budget, saved_progress
 
     baseline = registry.get(cell.algorithm)
     rows = []
+    saved = saved_progress(work) if baseline.resumable else None
+    if saved is not None:  # the rows of the checkpoints the saved state has passed (a later one is evaluated again)
+        rows = [r for r in json.loads((work / CURVE_FILE).read_text()) if r["samples"] <= saved.env_steps]
+        print(
+            f"[{cell.name}] resuming from its state at {saved.env_steps} env steps, {saved.wall_seconds:.0f} s "
+            f"({len(rows)} rows kept)",
+            flush=True,
+        )
 
     def on_checkpoint(ckpt, policy):
         scores, result = evaluate_policy(task, params, evalset, policy)
         rows.append(_row(scores, result, ckpt.wall_seconds, ckpt.env_steps, updates=ckpt.updates, final=ckpt.final))
         _progress(cell, rows[-1])
+        if baseline.resumable:  # before the baseline saves its state (which comes after this callback)
+            cells.write_json(work / CURVE_FILE, rows)
 
     budget = Budget(
         env_steps=cell.budget.env_steps, wall_seconds=cell.budget.minutes * 60.0, checkpoints=cell.budget.checkpoints
     )
-    baseline.train(cell.task, cell.seed, budget, callback=on_checkpoint, run_dir=work)
+    baseline.train(cell.task, cell.seed, budget, callback=on_checkpoint, run_dir=work, resume=baseline.resumable)
     return rows, baseline.hyperparameters(cell.task)
 
 
-def run_cell(cell: Cell, work_root: Path | None = None) -> dict:
-    """Run one cell in this process and return its result (nothing is written to the results); its scratch
-    directory is ``work_root`` (default ``WORK``, read at the call) / suite / cell."""
+def _resumes(cell: Cell) -> tuple[bool, str]:
+    """Whether a killed cell continues from its scratch directory, and if not why."""
+    if cell.kind == "cacto":
+        return True, ""
+    if cell.kind == "reference":
+        return False, "a reference row has no training to resume"
+    from baselines import registry
+
+    baseline = registry.get(cell.algorithm)
+    if baseline.resumable:
+        return True, ""
+    return False, f"{baseline.name} cannot resume ({type(baseline).__module__}: its library owns the training loop)"
+
+
+# ---- the kept policy of a finished cell -----------------------------------------------------------------------------
+
+
+def _keep_policy(cell: Cell, work: Path, curve: list, dest: Path) -> dict:
+    """Keep the finished cell's final policy in ``dest`` (the results' ``<cell>.policy/``), if small enough.
+
+    A baseline's is its last checkpoint's policy directory (``policy_<env_steps>``: the backend's own format, read
+    by ``Baseline.load_policy``); a CACTO cell's the run's snapshot (``cacto_algo.snapshot``: the networks with
+    their optimizer states, no replay buffer; ``cacto train --init-from`` continues it). Returns the cell's
+    ``policy`` entry: {"path": the directory's name beside the cell's JSON, or None when not kept, "bytes", "why"}.
+    """
+    tmp = dest.with_name(f".{dest.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    if cell.kind == "reference":
+        return {"path": None, "bytes": 0, "why": "a reference row has no policy"}
+    if cell.algorithm == TORCHRL_CACTO:  # cacto_algo.snapshot reads the JAX loop's checkpoints only
+        return {"path": None, "bytes": 0, "why": "cacto snapshot does not read the TorchRL loop's checkpoints"}
+    if cell.kind == "cacto":
+        from cacto_algo import snapshot
+
+        snapshot.write(work, tmp)
+    else:
+        shutil.copytree(work / f"policy_{curve[-1]['samples']}", tmp)
+    size = sum(f.stat().st_size for f in tmp.rglob("*") if f.is_file())
+    if size > KEEP_POLICY_BYTES:
+        shutil.rmtree(tmp)
+        return {"path": None, "bytes": size, "why": f"{size} bytes, over the {KEEP_POLICY_BYTES} kept"}
+    shutil.rmtree(dest, ignore_errors=True)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(tmp, dest)
+    return {"path": dest.name, "bytes": size, "why": ""}
+
+
+def run_cell(cell: Cell, work_root: Path | None = None, keep_policy: Path | None = None) -> dict:
+    """Run one cell in this process and return its result; its scratch directory is ``work_root`` (default
+    ``WORK``, read at the call) / suite / cell. A killed cell's scratch directory is resumed when the cell's method
+    can (CACTO, and the resumable baselines), else wiped. ``keep_policy``: where the finished cell's final policy
+    goes (:func:`_keep_policy`; the results' ``<cell>.policy``); None: nowhere (nothing is written to the
+    results)."""
     import cacto_envs
     from cacto_algo import training
     from cacto_algo.provenance import provenance
@@ -211,8 +295,12 @@ def run_cell(cell: Cell, work_root: Path | None = None) -> dict:
     params = task.default_params()
     evalset = training.evaluation_set(task, params)
     work = (WORK if work_root is None else work_root) / cell.suite / cell.name
-    if cell.kind != "cacto" and work.exists():  # a killed baseline restarts from scratch
-        shutil.rmtree(work)
+    if work.exists():
+        resumes, why = _resumes(cell)
+        if not resumes:
+            if cell.kind == "baseline":
+                print(f"[{cell.name}] restarting from scratch: {why}", flush=True)
+            shutil.rmtree(work)
     work.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     if cell.kind == "reference":
@@ -221,6 +309,7 @@ def run_cell(cell: Cell, work_root: Path | None = None) -> dict:
         curve, config = _run_cacto(cell, task, params, evalset, work)
     else:
         curve, config = _run_baseline(cell, task, params, evalset, work)
+    kept = None if keep_policy is None else _keep_policy(cell, work, curve, keep_policy)
     # The cell is done: its scratch directory goes, so that deleting the cell's JSON reruns it from scratch. (Kept,
     # a finished CACTO run would be "resumed" at its spent budget and its old result stored as new.)
     shutil.rmtree(work, ignore_errors=True)
@@ -237,13 +326,77 @@ def run_cell(cell: Cell, work_root: Path | None = None) -> dict:
         "config": config,
         "curve": curve,
         "final": curve[-1] if curve else None,
+        "policy": kept,
         "seconds_total": time.perf_counter() - start,
         "provenance": {**provenance(), "load_average_end": os.getloadavg()},
     }
 
 
+def reevaluate_cell(stored: dict, results: Path = RESULTS) -> dict | None:
+    """The final curve row of a stored cell computed again from its kept policy (None: no policy kept).
+
+    The same evaluation as the run's (TO from the policy's rollouts on the task's evaluation set, scored); the
+    training counters (wall seconds, samples, updates) are the stored row's.
+    """
+    entry = stored.get("policy") or {}
+    if not entry.get("path"):
+        return None
+    import cacto_envs
+    from cacto_algo import training
+
+    root = results / stored["suite"] / entry["path"]
+    task = cacto_envs.make_task(stored["task"])
+    params = task.default_params()
+    evalset = training.evaluation_set(task, params)
+    final = stored["final"]
+    if stored["kind"] == "cacto":
+        run = training.load_run(root)
+        rows, _ = training.evaluate_actor(task, params, run.config, run.policy("last"), evalset)
+        pol = rows["policy"]
+        row = {**final, **{k: pol[k] for k in ("mean_cost", "best_basin_rate", "gap_closed", "success_rate", "n")}}
+        row["policy_alone_cost"] = pol["policy_alone_cost"]
+        return {k: (np.nan if v is None else v) for k, v in row.items()}
+    from baselines import registry
+
+    policy = registry.get(stored["algorithm"]).load_policy(root, stored["task"])
+    scores, result = evaluate_policy(task, params, evalset, policy)
+    extra = {k: final[k] for k in ("updates", "final") if k in final}
+    return _row(scores, result, final["wall_seconds"], final["samples"], **extra)
+
+
+def reevaluate(suite_name: str, results: Path = RESULTS, algorithms: list[str] | None = None) -> list[dict]:
+    """Evaluate every stored cell of a suite (or of its ``algorithms``) again from its kept policy; prints the
+    stored and the new final scores side by side and returns ``[{"cell", "stored", "reevaluated"}]`` (the
+    results are not changed)."""
+    out = []
+    for path in sorted((results / suites.get(suite_name).name).glob("*.json")):
+        stored = json.loads(path.read_text())
+        if algorithms and stored["algorithm"] not in algorithms:
+            continue
+        name = stored["cell"]
+        row = reevaluate_cell(stored, results)
+        if row is None:
+            why = (stored.get("policy") or {}).get("why") or "no policy kept (a cell stored before policies were kept)"
+            print(f"[{name}] not re-evaluated: {why}", flush=True)
+            continue
+        old = stored["final"]
+        print(
+            f"[{name}] TO cost {old['mean_cost']:.3f} -> {row['mean_cost']:.3f}, "
+            f"R {old['best_basin_rate']:.2f} -> {row['best_basin_rate']:.2f}, "
+            f"G {old['gap_closed']:.2f} -> {row['gap_closed']:.2f}",
+            flush=True,
+        )
+        out.append({"cell": name, "stored": old, "reevaluated": row})
+    return out
+
+
 def result_path(cell: Cell, results: Path = RESULTS) -> Path:
     return results / cell.suite / f"{cell.name}.json"
+
+
+def policy_path(cell: Cell, results: Path = RESULTS) -> Path:
+    """Where a finished cell's final policy is kept (beside its JSON)."""
+    return results / cell.suite / f"{cell.name}.policy"
 
 
 def _run_local(cell: Cell, results: Path, in_process: bool, slots: queue.Queue | None = None) -> dict:
@@ -251,7 +404,7 @@ def _run_local(cell: Cell, results: Path, in_process: bool, slots: queue.Queue |
     if path.is_file():
         return json.loads(path.read_text())
     if in_process:
-        out = run_cell(cell)
+        out = run_cell(cell, keep_policy=policy_path(cell, results))
         cells.write_json(path, out)
         return out
     cores = slots.get() if slots is not None and cell.budget.cores else None
@@ -284,8 +437,32 @@ def core_slots(todo: list[Cell], workers: int | None) -> tuple[int, queue.Queue 
 
 
 def _ray_cell(text: str) -> dict:
-    """A Ray task: one cell on a worker (its scratch directory on the worker), the result returned to the driver."""
-    return run_cell(Cell.from_json(text))
+    """A Ray task: one cell on a worker (its scratch directory on the worker), the result returned to the driver
+    with its kept policy's files (``_policy_files``: relative path -> bytes; :func:`_unpack_policy` writes them)."""
+    import tempfile
+
+    cell = Cell.from_json(text)
+    with tempfile.TemporaryDirectory(prefix="cacto_ray_policy_") as tmp:
+        out = run_cell(cell, keep_policy=Path(tmp) / "policy")
+        root = Path(tmp) / "policy"
+        files = sorted(f for f in root.rglob("*") if f.is_file()) if root.is_dir() else []
+        out["_policy_files"] = {str(f.relative_to(root)): f.read_bytes() for f in files}
+    return out
+
+
+def _unpack_policy(out: dict, dest: Path) -> None:
+    """Write a Ray cell's kept policy files (``out.pop("_policy_files")``) into ``dest`` (atomically)."""
+    files = out.pop("_policy_files", {})
+    if not files or not (out.get("policy") or {}).get("path"):
+        return
+    tmp = dest.with_name(f".{dest.name}.tmp")
+    shutil.rmtree(tmp, ignore_errors=True)
+    for rel, data in files.items():
+        (tmp / rel).parent.mkdir(parents=True, exist_ok=True)
+        (tmp / rel).write_bytes(data)
+    shutil.rmtree(dest, ignore_errors=True)
+    os.replace(tmp, dest)
+    out["policy"]["path"] = dest.name
 
 
 def _run_ray(todo: list[Cell], results: Path, address: str, cpus_per_cell: float) -> None:
@@ -308,6 +485,7 @@ def _run_ray(todo: list[Cell], results: Path, address: str, cpus_per_cell: float
         out = ray.get(done[0])
         out["provenance"]["git_commit"] = out["provenance"]["git_commit"] or commit
         out["provenance"]["ray_address"] = address
+        _unpack_policy(out, policy_path(cell, results))
         cells.write_json(result_path(cell, results), out)  # written here, on the driver
         print(f"done {cell.name} ({len(pending)} left)", flush=True)
 
@@ -362,14 +540,18 @@ if __name__ == "__main__":
     p.add_argument("--results", type=Path, default=RESULTS)
     p.add_argument("--algorithms", nargs="+", help="run only these algorithms of the suite")
     p.add_argument("--list", action="store_true", help="list the cells and whether each is done")
+    p.add_argument("--reevaluate", action="store_true", help="evaluate the stored cells again from their kept policies")
     p.add_argument("--cell", help=argparse.SUPPRESS)  # internal: run one cell (JSON) in this process and store it
     a = p.parse_args()
     if a.cell:
         cell = Cell.from_json(a.cell)
-        cells.write_json(result_path(cell, a.results), run_cell(cell))
+        cells.write_json(result_path(cell, a.results), run_cell(cell, keep_policy=policy_path(cell, a.results)))
         sys.exit(0)
     if a.list:
         for c in cells_of(suites.get(a.suite), a.seeds):
             print(("done  " if result_path(c, a.results).is_file() else "todo  ") + c.name)
+        sys.exit(0)
+    if a.reevaluate:
+        reevaluate(a.suite, a.results, a.algorithms)
         sys.exit(0)
     main(a.suite, a.seeds, a.workers, a.ray_address, a.results, cpus_per_cell=a.cpus_per_cell, algorithms=a.algorithms)

@@ -59,10 +59,77 @@ def _check_suite_run(tmp_path, monkeypatch, suite, algorithms):
     assert walls == sorted(walls)
     # a finished cell leaves no scratch directory (else deleting its JSON would "resume" the finished run)
     assert (tmp_path / "work").is_dir() and not list((tmp_path / "work").glob("*/*"))
+    # the trained cells' final policies are kept beside their JSON (CACTO: the run's snapshot), and evaluate again to
+    # the stored final row
+    assert by_algo["naive"]["policy"]["path"] is None
+    for algo in ("sb3-ppo", "cacto-bic"):
+        if algo in by_algo:
+            kept = by_algo[algo]["policy"]
+            assert (results / suite / kept["path"]).is_dir() and 0 < kept["bytes"] <= run.KEEP_POLICY_BYTES
+    if "cacto-bic-torchrl" in by_algo:
+        assert by_algo["cacto-bic-torchrl"]["policy"]["path"] is None  # cacto snapshot reads the JAX loop's runs
+    for again in run.reevaluate(suite, results):
+        for key in ("mean_cost", "policy_alone_cost", "samples", "wall_seconds"):
+            assert again["reevaluated"][key] == pytest.approx(again["stored"][key], rel=1e-5), (again["cell"], key)
     # resumed: nothing runs again
     monkeypatch.setattr(run, "run_cell", lambda *a, **k: pytest.fail("a finished cell ran again"))
     again = run.main(suite, results=results, in_process=True)
     assert again == out
+
+
+def test_a_killed_baseline_cell_resumes_with_the_same_command(tmp_path, monkeypatch):
+    """An sb3-ppo cell killed while evaluating its 2nd (final) checkpoint: the same command resumes it from the state
+    saved after the 1st (a small rollout, so that it is saved before the 2nd), evaluates only the final checkpoint
+    again, and the stored curve has both rows."""
+    from baselines.sb3_agents import HYPERPARAMS
+
+    row = HYPERPARAMS["ppo"]["tasks"]["CactoToy1D-v0"]
+    small = {"n_envs": 4, "n_steps": 32, "batch_size": 64, "n_epochs": 1, "policy_kwargs": {"net_arch": [16, 16]}}
+    monkeypatch.setitem(HYPERPARAMS["ppo"]["tasks"], "CactoToy1D-v0", {**row, **small})
+    smoke = suites.get("smoke")
+    suite = suites.Suite(name="test-resume", tasks=smoke.tasks, algorithms=("sb3-ppo",), budgets=smoke.budgets, seeds=1)
+    monkeypatch.setitem(suites.SUITES, suite.name, suite)
+    monkeypatch.setattr(run, "WORK", tmp_path / "work")
+    evaluate, calls = run.evaluate_policy, []
+
+    class Killed(Exception):
+        pass
+
+    def killed_at_the_second(*args):
+        calls.append(1)
+        if len(calls) == 2:
+            raise Killed
+        return evaluate(*args)
+
+    monkeypatch.setattr(run, "evaluate_policy", killed_at_the_second)
+    with pytest.raises(Killed):
+        run.main("test-resume", results=tmp_path / "r", in_process=True)
+    (work,) = (tmp_path / "work" / "test-resume").iterdir()
+    assert (work / run.CURVE_FILE).is_file() and (work / "resume.json").is_file()
+    calls.clear()
+    monkeypatch.setattr(run, "evaluate_policy", lambda *args: (calls.append(1), evaluate(*args))[1])
+    (cell,) = run.main("test-resume", results=tmp_path / "r", in_process=True)
+    assert len(calls) == 1  # the final checkpoint only: the first row was kept
+    assert [r["samples"] for r in cell["curve"]] == [200, 400] and cell["curve"][-1]["final"]
+    assert cell["curve"][1]["wall_seconds"] > cell["curve"][0]["wall_seconds"]
+    assert not work.exists() and (tmp_path / "r" / "test-resume" / cell["policy"]["path"]).is_dir()
+
+
+def test_a_killed_cell_that_cannot_resume_restarts_from_scratch(tmp_path, monkeypatch, capsys):
+    monkeypatch.setattr(run, "WORK", tmp_path / "work")
+    cell = run.Cell("s", "CactoToy1D-v0", "brax-ppo", 0, suites.CellBudget(0.1, checkpoints=1))
+    work = tmp_path / "work" / "s" / cell.name
+    work.mkdir(parents=True)
+    (work / "policy_100").mkdir()
+    seen = []
+
+    def fake_training(cell, task, params, evalset, work):
+        seen.extend(work.iterdir())
+        return [{"samples": 100, "wall_seconds": 1.0, "mean_cost": 1.0}], {}
+
+    monkeypatch.setattr(run, "_run_baseline", fake_training)
+    run.run_cell(cell)
+    assert seen == [] and "restarting from scratch: brax-ppo cannot resume" in capsys.readouterr().out
 
 
 def _spec(cell):
