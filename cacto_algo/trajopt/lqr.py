@@ -32,6 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from cacto_algo.trajopt.derivatives import Linearization
+from cacto_envs import small_linalg
 
 # Cholesky is unrolled (elementwise over the batch) up to this many controls; above it, LAPACK.
 _UNROLL_MAX_M = 8
@@ -103,18 +104,8 @@ def chol_solve(h: jax.Array, b: jax.Array, floor: float) -> jax.Array:
         y = jax.scipy.linalg.solve_triangular(ell, bb, lower=True)
         x = jax.scipy.linalg.solve_triangular(jnp.swapaxes(ell, -1, -2), y, lower=False)
         return jnp.moveaxis(x, (-2, -1), (0, 1))
-    ell = [[None] * m for _ in range(m)]
-    for j in range(m):
-        piv = h[j, j] - sum(ell[j][k] * ell[j][k] for k in range(j))
-        ell[j][j] = jnp.sqrt(jnp.maximum(piv, floor))
-        for i in range(j + 1, m):
-            ell[i][j] = (h[i, j] - sum(ell[i][k] * ell[j][k] for k in range(j))) / ell[j][j]
-    y = [None] * m
-    for i in range(m):
-        y[i] = (b[i] - sum(ell[i][k][None] * y[k] for k in range(i))) / ell[i][i][None]
-    x = [None] * m
-    for i in reversed(range(m)):
-        x[i] = (y[i] - sum(ell[k][i][None] * x[k] for k in range(i + 1, m))) / ell[i][i][None]
+    ell = small_linalg.cholesky_lower(h, floor)
+    x = small_linalg.cholesky_solve(ell, b)
     return jnp.stack(x, axis=0)
 
 

@@ -29,6 +29,9 @@ import dataclasses
 
 import jax
 import jax.numpy as jnp
+from jax.custom_derivatives import SymbolicZero
+
+from cacto_envs import small_linalg
 
 
 @jax.tree_util.register_dataclass
@@ -108,33 +111,122 @@ def _coupling(arm: PlanarArm) -> jax.Array:
     return r.T @ (arm.masses[:, None] * r)
 
 
-def _angle_map(arm: PlanarArm) -> jax.Array:
-    """S [n, n], lower-triangular ones: phi = S q."""
-    n = arm.lengths.shape[0]
-    return jnp.tril(jnp.ones((n, n), dtype=arm.lengths.dtype))
+def _prefix_sums(v: list) -> list:
+    """(S v)_i = sum_{j<=i} v_j, entry by entry."""
+    out, acc = [], None
+    for a in v:
+        acc = a if acc is None else acc + a
+        out.append(acc)
+    return out
+
+
+def _suffix_sums(v: list) -> list:
+    """(S^T v)_i = sum_{j>=i} v_j, entry by entry."""
+    out, acc = [None] * len(v), None
+    for i in reversed(range(len(v))):
+        acc = v[i] if acc is None else acc + v[i]
+        out[i] = acc
+    return out
+
+
+def _angle_differences(q: jax.Array) -> tuple[list[list], list[list]]:
+    """cos(phi_j - phi_k) and sin(phi_j - phi_k) as nested lists, from one cos and sin per link angle (the
+    angle-difference identities: n transcendental pairs instead of n^2); the diagonal is exactly 1 and 0."""
+    n = q.shape[0]
+    phi = _prefix_sums([q[i] for i in range(n)])
+    c, s = [jnp.cos(a) for a in phi], [jnp.sin(a) for a in phi]
+    one, zero = jnp.ones((), q.dtype), jnp.zeros((), q.dtype)
+    cos_d = [[one if j == k else c[j] * c[k] + s[j] * s[k] for k in range(n)] for j in range(n)]
+    sin_d = [[zero if j == k else s[j] * c[k] - c[j] * s[k] for k in range(n)] for j in range(n)]
+    return cos_d, sin_d
+
+
+def _mass_entries(arm: PlanarArm, q: jax.Array) -> list[list]:
+    """M(q) as nested lists of scalars: M_ij = sum_{k>=i} sum_{l>=j} (M_phi)_kl + armature_i [i = j]."""
+    n = q.shape[0]
+    h = _coupling(arm)
+    cos_d, _ = _angle_differences(q)
+    m_phi = [[h[j, k] * cos_d[j][k] + (arm.inertias[j] if j == k else 0.0) for k in range(n)] for j in range(n)]
+    rows = [_suffix_sums(r) for r in m_phi]  # rows[k][j] = sum_{l>=j} (M_phi)_kl
+    cols = [_suffix_sums([rows[k][j] for k in range(n)]) for j in range(n)]  # cols[j][i] = sum_{k>=i} rows[k][j]
+    return [[cols[j][i] + (arm.armature[i] if i == j else 0.0) for j in range(n)] for i in range(n)]
+
+
+def _bias_entries(arm: PlanarArm, q: jax.Array, qd: jax.Array) -> list:
+    """C(q, qd) qd as a list of scalars: S^T h_phi, h_phi_j = sum_{k != j} H_jk sin(phi_j - phi_k) phid_k^2."""
+    n = q.shape[0]
+    h = _coupling(arm)
+    _, sin_d = _angle_differences(q)
+    phid = _prefix_sums([qd[i] for i in range(n)])
+    h_phi = [sum(h[j, k] * sin_d[j][k] * phid[k] ** 2 for k in range(n) if k != j) for j in range(n)]
+    return _suffix_sums([jnp.zeros((), q.dtype) + v for v in h_phi])
 
 
 def mass_matrix(arm: PlanarArm, q: jax.Array) -> jax.Array:
     """M(q) [n, n], the joint-space mass matrix (armature included), symmetric positive definite."""
-    phi = link_angles(q)
-    s = _angle_map(arm)
-    m_phi = _coupling(arm) * jnp.cos(phi[:, None] - phi[None, :]) + jnp.diag(arm.inertias)
-    return s.T @ m_phi @ s + jnp.diag(arm.armature)
+    return jnp.stack([jnp.stack(row) for row in _mass_entries(arm, q)])
 
 
 def bias_torques(arm: PlanarArm, q: jax.Array, qd: jax.Array) -> jax.Array:
     """C(q, qd) qd [n], the Coriolis and centrifugal torques (what MuJoCo calls qfrc_bias without gravity)."""
-    phi = link_angles(q)
-    s = _angle_map(arm)
-    phid = s @ qd
-    h_phi = (_coupling(arm) * jnp.sin(phi[:, None] - phi[None, :])) @ (phid**2)
-    return s.T @ h_phi
+    return jnp.stack(_bias_entries(arm, q, qd))
 
 
+def _residual(arm: PlanarArm, q, qd, tau, qdd) -> jax.Array:
+    """M(q) qdd + C(q, qd) qd + damping o qd - tau [n], zero at the forward dynamics' qdd."""
+    n = q.shape[0]
+    mass, bias = _mass_entries(arm, q), _bias_entries(arm, q, qd)
+    return jnp.stack([sum(mass[i][j] * qdd[j] for j in range(n)) + bias[i] + arm.damping[i] * qd[i] - tau[i] for i in range(n)])
+
+
+@jax.custom_jvp
 def joint_accelerations(arm: PlanarArm, q: jax.Array, qd: jax.Array, tau: jax.Array) -> jax.Array:
-    """qdd [n] solving M(q) qdd = tau - C(q, qd) qd - damping o qd."""
-    rhs = tau - bias_torques(arm, q, qd) - arm.damping * qd
-    return jnp.linalg.solve(mass_matrix(arm, q), rhs)
+    """qdd [n] solving M(q) qdd = tau - C(q, qd) qd - damping o qd.
+
+    Written entry by entry (no matrix products, an unrolled Cholesky solve: ``small_linalg``), so a batch of
+    arms vectorizes elementwise. Its derivative is implicit: with r(arm, q, qd, tau, qdd) = M qdd + C qd +
+    damping o qd - tau = 0, a tangent gives dqdd = -M^{-1} dr (qdd held fixed in dr), reusing the primal's
+    Cholesky factor instead of differentiating through the factorization (tangents that are symbolic zeros,
+    e.g. of the arm's parameters under a state Jacobian, are skipped).
+    """
+    n = q.shape[0]
+    bias = _bias_entries(arm, q, qd)
+    rhs = [tau[i] - bias[i] - arm.damping[i] * qd[i] for i in range(n)]
+    return jnp.stack(small_linalg.cholesky_solve(small_linalg.cholesky_lower(_mass_entries(arm, q)), rhs))
+
+
+def _accelerations_jvp(primals, tangents):
+    arm, q, qd, tau = primals
+    n = q.shape[0]
+    ell = small_linalg.cholesky_lower(_mass_entries(arm, q))
+    bias = _bias_entries(arm, q, qd)
+    qdd = jnp.stack(small_linalg.cholesky_solve(ell, [tau[i] - bias[i] - arm.damping[i] * qd[i] for i in range(n)]))
+    # the residual's tangent at fixed qdd, over the inputs whose tangent is not a symbolic zero
+    live = [not all(isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(tan, is_leaf=_is_zero))
+            for tan in tangents]
+    if not any(live):
+        return qdd, jnp.zeros_like(qdd)
+    fixed = [p for p, keep in zip(primals, live) if not keep]
+
+    def residual(*args):
+        it_live, it_fixed = iter(args), iter(fixed)
+        full = [next(it_live) if keep else next(it_fixed) for keep in live]
+        return _residual(*full, qdd)  # qdd is held fixed here, yet stays differentiable for higher orders
+
+    live_primals = tuple(p for p, keep in zip(primals, live) if keep)
+    live_tangents = tuple(
+        jax.tree_util.tree_map(lambda t, p: jnp.zeros_like(p) if isinstance(t, SymbolicZero) else t, tan, p, is_leaf=_is_zero)
+        for tan, p, keep in zip(tangents, primals, live) if keep
+    )
+    _, dr = jax.jvp(residual, live_primals, live_tangents)
+    return qdd, -jnp.stack(small_linalg.cholesky_solve(ell, [dr[i] for i in range(n)]))
+
+
+def _is_zero(t) -> bool:
+    return isinstance(t, SymbolicZero)
+
+
+joint_accelerations.defjvp(_accelerations_jvp, symbolic_zeros=True)
 
 
 def kinetic_energy(arm: PlanarArm, q: jax.Array, qd: jax.Array) -> jax.Array:
