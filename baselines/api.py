@@ -163,6 +163,12 @@ class Policy(abc.ABC):
     def save(self, path: str | os.PathLike) -> Path:
         """Write the policy under ``path`` (a directory or file the backend chooses); returns what was written."""
 
+    def save_compact(self, path: str | os.PathLike) -> Path:
+        """Write the smallest form of the policy that :meth:`load` reads back acting the same (the kept policy of
+        a finished benchmark cell); by default :meth:`save`'s. A backend whose saved model carries more than the
+        actor (SB3 SAC: the critics, the optimizers) writes the actor only."""
+        return self.save(path)
+
     @classmethod
     @abc.abstractmethod
     def load(cls, path: str | os.PathLike, task_id: str) -> Policy:

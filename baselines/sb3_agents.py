@@ -61,6 +61,9 @@ Policies: the policy given to a callback (and returned by ``train``) is a snapsh
 not change it. :meth:`SB3Policy.save` writes a directory with ``model.zip`` (a normal SB3 zip:
 ``PPO.load(dir / "model.zip")``), ``vecnormalize.pkl`` when observations are normalized (SB3's
 ``VecNormalize.save``; ``VecNormalize.load(path, venv)`` reads it) and ``policy.json`` (algorithm, task id).
+:meth:`SB3Policy.save_compact` writes SAC's actor alone instead of the model (``actor.pth``, SB3's
+``Actor.save``: about 0.3 MB for [256, 256], against 1.4 MB for the model with its critics and optimizers);
+:meth:`SB3Policy.load` reads either.
 """
 
 from __future__ import annotations
@@ -85,6 +88,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.callbacks import BaseCallback
 from stable_baselines3.common.env_util import make_vec_env
 from stable_baselines3.common.vec_env import DummyVecEnv, VecNormalize
+from stable_baselines3.sac.policies import Actor
 
 import cacto_envs
 from baselines.api import (
@@ -190,6 +194,8 @@ _ACTIVATIONS: dict[str, type[torch.nn.Module]] = {"tanh": torch.nn.Tanh, "relu":
 _OWN_KEYS = ("n_envs", "normalize", "torch_num_threads")
 
 _MODEL_FILE = "model.zip"
+#: a compact SAC policy's file instead of model.zip: SB3's ``Actor.save`` (``Actor.load`` reads it)
+_ACTOR_FILE = "actor.pth"
 _VECNORM_FILE = "vecnormalize.pkl"
 _META_FILE = "policy.json"
 #: a training state's files besides model.zip and vecnormalize.pkl (see the module docstring)
@@ -230,11 +236,15 @@ def _check_task_id(task_id: str) -> None:
 # ---- the policy ----------------------------------------------------------------------------------------------------
 
 
-def write_policy_dir(out: Path, model: BaseAlgorithm, meta: dict) -> None:
-    """Write ``model.zip`` (SB3's ``model.save``) and ``policy.json`` (``meta`` with the SB3 version) into ``out``
-    (created if needed): the directory layout of every SB3 policy here."""
+def write_policy_dir(out: Path, model: BaseAlgorithm | Actor, meta: dict, actor_only: bool = False) -> None:
+    """Write ``model.zip`` (SB3's ``model.save``), or with ``actor_only`` SAC's ``actor.pth`` (SB3's
+    ``Actor.save``), and ``policy.json`` (``meta`` with the SB3 version) into ``out`` (created if needed): the
+    directory layout of every SB3 policy here. ``model``: a SAC or PPO model, or a SAC actor (``actor_only``)."""
     out.mkdir(parents=True, exist_ok=True)
-    model.save(out / _MODEL_FILE)
+    if actor_only:
+        (model.actor if isinstance(model, BaseAlgorithm) else model).save(str(out / _ACTOR_FILE))
+    else:
+        model.save(out / _MODEL_FILE)
     meta = {**meta, "stable_baselines3": stable_baselines3.__version__}
     (out / _META_FILE).write_text(json.dumps(meta, indent=1) + "\n")
 
@@ -243,11 +253,21 @@ def read_policy_meta(root: Path, writer: str) -> dict:
     """The ``policy.json`` of a directory that ``writer``'s save wrote (see :func:`write_policy_dir`).
 
     Raises:
-      FileNotFoundError: ``root`` lacks ``model.zip`` or ``policy.json``.
+      FileNotFoundError: ``root`` lacks ``policy.json``, or both ``model.zip`` and ``actor.pth``.
     """
-    if not (root / _META_FILE).is_file() or not (root / _MODEL_FILE).is_file():
-        raise FileNotFoundError(f"{root} is not a directory written by {writer}.save ({_META_FILE}, {_MODEL_FILE})")
+    if not (root / _META_FILE).is_file() or not ((root / _MODEL_FILE).is_file() or (root / _ACTOR_FILE).is_file()):
+        raise FileNotFoundError(
+            f"{root} is not a directory written by {writer}.save ({_META_FILE}, {_MODEL_FILE} or {_ACTOR_FILE})"
+        )
     return json.loads((root / _META_FILE).read_text())
+
+
+def read_policy_model(root: Path, load_model: Callable[[Path], BaseAlgorithm]) -> BaseAlgorithm | Actor:
+    """The model of a policy directory: its SAC actor (``actor.pth``, on the CPU) when it holds one, else
+    ``load_model(root / "model.zip")``."""
+    if (root / _ACTOR_FILE).is_file():
+        return Actor.load(str(root / _ACTOR_FILE), device="cpu")
+    return load_model(root / _MODEL_FILE)
 
 
 class SB3Policy(Policy):
@@ -258,7 +278,7 @@ class SB3Policy(Policy):
     statistics when it had one, clipped to [-1, 1] as float32.
 
     Args:
-      model: the SB3 algorithm (PPO or SAC); it is used, not copied.
+      model: the SB3 algorithm (PPO or SAC), or a SAC ``Actor`` (a compact policy); it is used, not copied.
       algorithm: "ppo" or "sac".
       task_id: the task the model was trained on.
       vec_normalize: the observation statistics: the training run's ``VecNormalize`` (attached to its venv; its
@@ -268,7 +288,11 @@ class SB3Policy(Policy):
     framework = "sb3"
 
     def __init__(
-        self, model: BaseAlgorithm, algorithm: str, task_id: str, vec_normalize: VecNormalize | bytes | None = None
+        self,
+        model: BaseAlgorithm | Actor,
+        algorithm: str,
+        task_id: str,
+        vec_normalize: VecNormalize | bytes | None = None,
     ):
         if algorithm not in _ALGORITHMS:
             raise ValueError(f"unknown algorithm {algorithm!r}; choose one of {', '.join(_ALGORITHMS)}")
@@ -288,8 +312,8 @@ class SB3Policy(Policy):
         self._act_dim = int(np.prod(model.action_space.shape))
 
     @property
-    def model(self) -> BaseAlgorithm:
-        """The SB3 model (``PPO`` or ``SAC``, without an env)."""
+    def model(self) -> BaseAlgorithm | Actor:
+        """The SB3 model (``PPO`` or ``SAC``, without an env), or SAC's ``Actor`` for a compact policy."""
         return self._model
 
     @property
@@ -315,18 +339,24 @@ class SB3Policy(Policy):
     def save(self, path: str | os.PathLike) -> Path:
         """Write the policy into the directory ``path`` (created if needed); returns that directory.
 
-        It holds ``model.zip`` (SB3's ``model.save``: ``PPO.load`` / ``SAC.load`` read it), ``vecnormalize.pkl``
-        when observations are normalized (SB3's ``VecNormalize.save``) and ``policy.json`` (algorithm, task id,
-        versions).
+        It holds ``model.zip`` (SB3's ``model.save``: ``PPO.load`` / ``SAC.load`` read it; a compact policy's
+        ``actor.pth`` instead), ``vecnormalize.pkl`` when observations are normalized (SB3's ``VecNormalize.save``)
+        and ``policy.json`` (algorithm, task id, versions).
         """
-        out = Path(path)
+        return self._save(Path(path), actor_only=not isinstance(self._model, BaseAlgorithm))
+
+    def save_compact(self, path: str | os.PathLike) -> Path:
+        """:meth:`save`, with SAC's actor alone (``actor.pth``: SB3's ``Actor.save``) in place of ``model.zip``."""
+        return self._save(Path(path), actor_only=self.algorithm == "sac")
+
+    def _save(self, out: Path, actor_only: bool) -> Path:
         meta = {
             "framework": self.framework,
             "algorithm": self.algorithm,
             "task_id": self.task_id,
             "obs_normalization": self._obs_normalizer is not None,
         }
-        write_policy_dir(out, self._model, meta)
+        write_policy_dir(out, self._model, meta, actor_only)
         if self._vec_normalize_bytes is not None:  # = VecNormalize.save (a pickle of the wrapper without its venv)
             (out / _VECNORM_FILE).write_bytes(self._vec_normalize_bytes)
         return out
@@ -344,7 +374,7 @@ class SB3Policy(Policy):
         if meta.get("task_id") != task_id:
             raise ValueError(f"the policy in {root} was trained on {meta.get('task_id')!r}, not {task_id!r}")
         algorithm = meta["algorithm"]
-        model = _ALGORITHMS[algorithm].load(root / _MODEL_FILE, device="cpu")
+        model = read_policy_model(root, lambda zip_path: _ALGORITHMS[algorithm].load(zip_path, device="cpu"))
         # VecNormalize.load(path, venv) without the venv: the statistics are all a policy needs
         normalizer = (root / _VECNORM_FILE).read_bytes() if meta.get("obs_normalization") else None
         if task_id in cacto_envs.list_tasks():  # a cacto task: check the shapes without building an env

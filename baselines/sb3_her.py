@@ -36,7 +36,7 @@ from stable_baselines3.common.buffers import DictReplayBuffer
 
 import cacto_envs
 from baselines.api import Policy
-from baselines.sb3_agents import SB3Baseline, read_policy_meta, write_policy_dir
+from baselines.sb3_agents import SB3Baseline, read_policy_meta, read_policy_model, write_policy_dir
 from cacto_envs import goal
 
 #: what HER adds to sb3-sac's row (JSON-serializable; ``replay_buffer_class`` by name)
@@ -46,7 +46,6 @@ HER_ROW = {
     "replay_buffer_kwargs": {"n_sampled_goal": 4, "goal_selection_strategy": "future", "copy_info_dict": True},
 }
 
-_MODEL_FILE = "model.zip"
 #: a policy needs no replay buffer, and SB3 cannot rebuild HER's without the env: a loaded model gets a one-slot
 #: DictReplayBuffer in its place (SB3's ``load(custom_objects=...)`` replaces the saved entries)
 _POLICY_ONLY = {"replay_buffer_class": DictReplayBuffer, "replay_buffer_kwargs": {}, "buffer_size": 1}
@@ -94,7 +93,7 @@ class SB3HERPolicy(Policy):
 
     @property
     def model(self) -> BaseAlgorithm:
-        """The SB3 SAC model (without an env)."""
+        """The SB3 SAC model (without an env), or its ``Actor`` for a compact policy."""
         return self._model
 
     def goal_observations(self, obs: np.ndarray) -> dict[str, np.ndarray]:
@@ -118,8 +117,15 @@ class SB3HERPolicy(Policy):
         return np.clip(np.asarray(actions, np.float32).reshape(obs.shape[0], self._act_dim), -1.0, 1.0)
 
     def save(self, path: str | os.PathLike) -> Path:
-        """Write ``model.zip`` (SB3's ``SAC.load`` reads it) and ``policy.json`` into the directory ``path``."""
-        out = Path(path)
+        """Write ``model.zip`` (SB3's ``SAC.load`` reads it; a compact policy's ``actor.pth``) and ``policy.json``
+        into the directory ``path``."""
+        return self._save(Path(path), actor_only=not isinstance(self._model, BaseAlgorithm))
+
+    def save_compact(self, path: str | os.PathLike) -> Path:
+        """:meth:`save` with the actor alone (``actor.pth``: SB3's ``Actor.save``, ~0.3 MB) for ``model.zip``."""
+        return self._save(Path(path), actor_only=True)
+
+    def _save(self, out: Path, actor_only: bool) -> Path:
         meta = {
             "framework": self.framework,
             "algorithm": self.algorithm,
@@ -127,7 +133,7 @@ class SB3HERPolicy(Policy):
             "goal_env": goal.goal_view_id(self.task_id),
             "desired_goal": self.desired_goal.tolist(),
         }
-        write_policy_dir(out, self._model, meta)
+        write_policy_dir(out, self._model, meta, actor_only)
         return out
 
     @classmethod
@@ -144,7 +150,7 @@ class SB3HERPolicy(Policy):
             raise ValueError(f"the policy in {root} was trained for {meta.get('task_id')!r}, not {task_id!r}")
         if meta.get("algorithm") != cls.algorithm:
             raise ValueError(f"the policy in {root} is {meta.get('algorithm')!r}, not {cls.algorithm!r}")
-        return cls(_load_model(root / _MODEL_FILE), task_id, meta["desired_goal"])
+        return cls(read_policy_model(root, _load_model), task_id, meta["desired_goal"])
 
 
 class SB3SACHER(SB3Baseline):

@@ -26,10 +26,10 @@ results, and the same command continues it from its scratch directory under ``ou
     curve is the whole run's;
   - a Brax cell (not resumable: Brax's ``train`` owns its loop) restarts from scratch, its scratch directory wiped
     first, and says so.
-A finished cell's scratch directory is removed; its final policy is kept beside its JSON,
-``<cell>.policy/``, when it is at most ``KEEP_POLICY_BYTES`` (a baseline's last checkpoint policy, in its backend's
-format; a JAX CACTO cell's run snapshot, ``cacto_algo.snapshot``; the JSON's ``policy`` entry names it, or says
-why not; a Ray cell's comes back with its result), and ``--reevaluate`` evaluates the stored cells again from it:
+A finished cell's scratch directory is removed; its final policy is kept beside its JSON, ``<cell>.policy/``,
+when it is at most ``KEEP_POLICY_BYTES`` (a baseline's ``Policy.save_compact``, in its backend's format; a CACTO
+cell's actor, :func:`save_cacto_actor`; the JSON's ``policy`` entry names it, or says why not; a Ray cell's comes
+back with its result), and ``--reevaluate`` evaluates the stored cells again from it:
 
     python -m benchmarks.run --suite pointmass-paper --reevaluate    # stored vs re-evaluated final scores
 
@@ -51,6 +51,7 @@ import queue
 import shutil
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -64,6 +65,8 @@ WORK = Path("out/run")
 CURVE_FILE = "curve.json"
 #: a finished cell's final policy is kept beside its JSON when it is at most this big (else the JSON says so)
 KEEP_POLICY_BYTES = 1_000_000
+#: writes a finished cell's final policy into a directory (:func:`_keep_policy`)
+SavePolicy = Callable[[Path], object]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,7 +160,7 @@ def _progress(cell: Cell, row: dict) -> None:
     )
 
 
-def _run_reference(cell: Cell, task, params, evalset) -> tuple[list, dict]:
+def _run_reference(cell: Cell, task, params, evalset) -> tuple[list, dict, None]:
     from cacto_algo import evaluate
 
     ilqr = evaluate.default_config(task, compact=False)
@@ -166,7 +169,7 @@ def _run_reference(cell: Cell, task, params, evalset) -> tuple[list, dict]:
         grid = evaluate.hard_region_grid(task, params)
         us = evaluate.reference_warm_starts(task, grid, params)[cell.algorithm]
     result = evaluate.solve_from_warm_starts(task, evalset.x0s, us, params, ilqr)
-    return [_row(evaluate.score(result, evalset.reference), result, 0.0, 0)], {}
+    return [_row(evaluate.score(result, evalset.reference), result, 0.0, 0)], {}, None  # no policy to keep
 
 
 def _cacto_row(m: dict, pol: dict, eval_seconds: float) -> dict:
@@ -182,7 +185,7 @@ def _cacto_row(m: dict, pol: dict, eval_seconds: float) -> dict:
     return {k: (np.nan if v is None else v) for k, v in row.items()}
 
 
-def _run_cacto(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dict]:
+def _run_cacto(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dict, SavePolicy]:
     from cacto_algo.config import CactoConfig
     from cacto_algo.training import train
 
@@ -202,10 +205,20 @@ def _run_cacto(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dic
         eval_seconds += pol.get("seconds") or 0.0
         rows.append(_cacto_row(m, pol, eval_seconds))
         _progress(cell, rows[-1])
-    return rows, config.to_dict()
+    if cell.algorithm == TORCHRL_CACTO:  # the TorchRL actor's weights as the JAX path's layers (the same policy)
+        actor = result.components.actor
+        layers, normalizer = actor.jax_layers(), actor.jax_normalizer()
+    else:
+        layers, normalizer = result.state.nets.actor, result.state.nets.normalizer
+    last = result.metrics[-1]
+
+    def save(out: Path) -> None:
+        save_cacto_actor(out, cell.task, cell.seed, config, layers, normalizer, last["iteration"], last["updates"])
+
+    return rows, config.to_dict(), save
 
 
-def _run_baseline(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dict]:
+def _run_baseline(cell: Cell, task, params, evalset, work: Path) -> tuple[list, dict, SavePolicy]:
     from baselines import registry
     from baselines.api import Budget, saved_progress
 
@@ -230,8 +243,10 @@ def _run_baseline(cell: Cell, task, params, evalset, work: Path) -> tuple[list, 
     budget = Budget(
         env_steps=cell.budget.env_steps, wall_seconds=cell.budget.minutes * 60.0, checkpoints=cell.budget.checkpoints
     )
-    baseline.train(cell.task, cell.seed, budget, callback=on_checkpoint, run_dir=work, resume=baseline.resumable)
-    return rows, baseline.hyperparameters(cell.task)
+    policy = baseline.train(
+        cell.task, cell.seed, budget, callback=on_checkpoint, run_dir=work, resume=baseline.resumable
+    )
+    return rows, baseline.hyperparameters(cell.task), policy.save_compact
 
 
 def _resumes(cell: Cell) -> tuple[bool, str]:
@@ -251,26 +266,47 @@ def _resumes(cell: Cell) -> tuple[bool, str]:
 # ---- the kept policy of a finished cell -----------------------------------------------------------------------------
 
 
-def _keep_policy(cell: Cell, work: Path, curve: list, dest: Path) -> dict:
+def save_cacto_actor(
+    out: Path, task_id: str, seed: int, config, layers, normalizer, iteration: int, updates: int
+) -> Path:
+    """Write a CACTO actor (its layers and input scale, the JAX path's; a TorchRL run's exported) into ``out``, a
+    ``cacto_algo.checkpoint`` directory as the run's best policy is (``cacto_algo.selection``), compressed, with
+    the task, the seed and the config in its manifest: :func:`load_cacto_policy` reads it."""
+    from cacto_algo import checkpoint
+
+    extra = {"kind": "cacto actor", "task": task_id, "seed": int(seed), "config": config.to_dict()}
+    progress = checkpoint.Progress(iteration=int(iteration), updates=int(updates))
+    tree = {"actor": layers, "normalizer": normalizer}
+    return checkpoint.save(out, tree, progress, keep=1, extra=extra, compress=True)
+
+
+def load_cacto_policy(root: Path):
+    """(config, the batched JAX policy) of an actor that :func:`save_cacto_actor` wrote into ``root``."""
+    import cacto_envs
+    from cacto_algo import checkpoint, networks, training
+    from cacto_algo.config import CactoConfig
+
+    extra = checkpoint.read_manifest(checkpoint.list_checkpoints(root)[-1])["extra"]
+    config = CactoConfig.from_dict(extra["config"])
+    task = cacto_envs.make_task(extra["task"])
+    nets = training.init_state(task, task.default_params(), config, extra["seed"]).nets  # the template
+    tree, _, _, _ = checkpoint.load_latest(root, {"actor": nets.actor, "normalizer": nets.normalizer})
+    return config, networks.make_policy(config.network, tree["actor"], tree["normalizer"])
+
+
+def _keep_policy(cell: Cell, save: SavePolicy | None, dest: Path) -> dict:
     """Keep the finished cell's final policy in ``dest`` (the results' ``<cell>.policy/``), if small enough.
 
-    A baseline's is its last checkpoint's policy directory (``policy_<env_steps>``: the backend's own format, read
-    by ``Baseline.load_policy``); a CACTO cell's the run's snapshot (``cacto_algo.snapshot``: the networks with
-    their optimizer states, no replay buffer; ``cacto train --init-from`` continues it). Returns the cell's
+    ``save(directory)`` writes it: a baseline's ``Policy.save_compact`` (its backend's format, read by
+    ``Baseline.load_policy``; SB3 SAC: the actor alone), a CACTO cell's :func:`save_cacto_actor` (the actor alone:
+    ``cacto snapshot``'s networks with their optimizers are 1.5 MB on the point mass). Returns the cell's
     ``policy`` entry: {"path": the directory's name beside the cell's JSON, or None when not kept, "bytes", "why"}.
     """
+    if save is None:
+        return {"path": None, "bytes": 0, "why": "a reference row has no policy"}
     tmp = dest.with_name(f".{dest.name}.tmp")
     shutil.rmtree(tmp, ignore_errors=True)
-    if cell.kind == "reference":
-        return {"path": None, "bytes": 0, "why": "a reference row has no policy"}
-    if cell.algorithm == TORCHRL_CACTO:  # cacto_algo.snapshot reads the JAX loop's checkpoints only
-        return {"path": None, "bytes": 0, "why": "cacto snapshot does not read the TorchRL loop's checkpoints"}
-    if cell.kind == "cacto":
-        from cacto_algo import snapshot
-
-        snapshot.write(work, tmp)
-    else:
-        shutil.copytree(work / f"policy_{curve[-1]['samples']}", tmp)
+    save(tmp)
     size = sum(f.stat().st_size for f in tmp.rglob("*") if f.is_file())
     if size > KEEP_POLICY_BYTES:
         shutil.rmtree(tmp)
@@ -304,12 +340,12 @@ def run_cell(cell: Cell, work_root: Path | None = None, keep_policy: Path | None
     work.mkdir(parents=True, exist_ok=True)
     start = time.perf_counter()
     if cell.kind == "reference":
-        curve, config = _run_reference(cell, task, params, evalset)
+        curve, config, save = _run_reference(cell, task, params, evalset)
     elif cell.kind == "cacto":
-        curve, config = _run_cacto(cell, task, params, evalset, work)
+        curve, config, save = _run_cacto(cell, task, params, evalset, work)
     else:
-        curve, config = _run_baseline(cell, task, params, evalset, work)
-    kept = None if keep_policy is None else _keep_policy(cell, work, curve, keep_policy)
+        curve, config, save = _run_baseline(cell, task, params, evalset, work)
+    kept = None if keep_policy is None else _keep_policy(cell, save, keep_policy)
     # The cell is done: its scratch directory goes, so that deleting the cell's JSON reruns it from scratch. (Kept,
     # a finished CACTO run would be "resumed" at its spent budget and its old result stored as new.)
     shutil.rmtree(work, ignore_errors=True)
@@ -350,8 +386,8 @@ def reevaluate_cell(stored: dict, results: Path = RESULTS) -> dict | None:
     evalset = training.evaluation_set(task, params)
     final = stored["final"]
     if stored["kind"] == "cacto":
-        run = training.load_run(root)
-        rows, _ = training.evaluate_actor(task, params, run.config, run.policy("last"), evalset)
+        config, policy = load_cacto_policy(root)
+        rows, _ = training.evaluate_actor(task, params, config, policy, evalset)
         pol = rows["policy"]
         row = {**final, **{k: pol[k] for k in ("mean_cost", "best_basin_rate", "gap_closed", "success_rate", "n")}}
         row["policy_alone_cost"] = pol["policy_alone_cost"]

@@ -154,6 +154,20 @@ def test_save_load_and_run_dir(runs, algo, tmp_path):
         SB3Policy.load(tmp_path / "missing", TASK)
 
 
+@pytest.mark.parametrize("algo", ["ppo", "sac"])
+def test_save_compact(runs, algo, tmp_path):
+    """SAC's compact policy is its actor alone (SB3's Actor.save); PPO's is its save (already small)."""
+    _, policy, _, _, _ = runs[algo]
+    out = policy.save_compact(tmp_path / "compact")
+    files = ["actor.pth", "policy.json"] if algo == "sac" else ["model.zip", "policy.json", "vecnormalize.pkl"]
+    assert sorted(p.name for p in out.iterdir()) == files
+    loaded = SB3Policy.load(out, TASK)
+    np.testing.assert_array_equal(loaded.act(observations()), policy.act(observations()))
+    again = SB3Policy.load(loaded.save(tmp_path / "again"), TASK)  # a compact policy saves compact
+    assert sorted(p.name for p in (tmp_path / "again").iterdir()) == files
+    np.testing.assert_array_equal(again.act(observations()), policy.act(observations()))
+
+
 @pytest.mark.parametrize("cls", [SB3PPO, SB3SAC])
 def test_callback_returning_true_stops_training(cls, monkeypatch, tmp_path):
     tiny_rows(monkeypatch)

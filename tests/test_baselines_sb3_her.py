@@ -66,6 +66,11 @@ def test_a_tiny_her_run_acts_in_the_env(monkeypatch, tmp_path):
     batch = np.stack([obs, obs * 0.5]).astype(np.float32)
     loaded = registry.get("sb3-sac-her").load_policy(tmp_path / "policy_250", TASK)
     np.testing.assert_array_equal(loaded.act(batch), policy.act(batch))
+    # compact (the actor alone, a benchmark cell's kept policy): the same actions, and stays compact when saved again
+    compact = SB3HERPolicy.load(policy.save_compact(tmp_path / "compact"), TASK)
+    assert sorted(p.name for p in (tmp_path / "compact").iterdir()) == ["actor.pth", "policy.json"]
+    np.testing.assert_array_equal(compact.act(batch), policy.act(batch))
+    assert (compact.save(tmp_path / "again") / "actor.pth").is_file()
     with pytest.raises(ValueError, match="shape"):
         policy.act(np.zeros((2, 3), np.float32))
     with pytest.raises(ValueError, match="trained for"):

@@ -59,16 +59,17 @@ def _check_suite_run(tmp_path, monkeypatch, suite, algorithms):
     assert walls == sorted(walls)
     # a finished cell leaves no scratch directory (else deleting its JSON would "resume" the finished run)
     assert (tmp_path / "work").is_dir() and not list((tmp_path / "work").glob("*/*"))
-    # the trained cells' final policies are kept beside their JSON (CACTO: the run's snapshot), and evaluate again to
-    # the stored final row
+    # the trained cells' final policies are kept beside their JSON (CACTO: the actor), and evaluate again to the
+    # stored final row
     assert by_algo["naive"]["policy"]["path"] is None
-    for algo in ("sb3-ppo", "cacto-bic"):
+    for algo in ("sb3-ppo", "cacto-bic", "cacto-bic-torchrl"):
         if algo in by_algo:
             kept = by_algo[algo]["policy"]
-            assert (results / suite / kept["path"]).is_dir() and 0 < kept["bytes"] <= run.KEEP_POLICY_BYTES
-    if "cacto-bic-torchrl" in by_algo:
-        assert by_algo["cacto-bic-torchrl"]["policy"]["path"] is None  # cacto snapshot reads the JAX loop's runs
-    for again in run.reevaluate(suite, results):
+            assert kept["path"] and 0 < kept["bytes"] <= run.KEEP_POLICY_BYTES, (algo, kept)
+            assert (results / suite / kept["path"]).is_dir()
+    reevaluated = run.reevaluate(suite, results)
+    assert sorted(a["cell"] for a in reevaluated) == sorted(c["cell"] for c in out if c["kind"] != "reference")
+    for again in reevaluated:
         for key in ("mean_cost", "policy_alone_cost", "samples", "wall_seconds"):
             assert again["reevaluated"][key] == pytest.approx(again["stored"][key], rel=1e-5), (again["cell"], key)
     # resumed: nothing runs again
@@ -125,7 +126,7 @@ def test_a_killed_cell_that_cannot_resume_restarts_from_scratch(tmp_path, monkey
 
     def fake_training(cell, task, params, evalset, work):
         seen.extend(work.iterdir())
-        return [{"samples": 100, "wall_seconds": 1.0, "mean_cost": 1.0}], {}
+        return [{"samples": 100, "wall_seconds": 1.0, "mean_cost": 1.0}], {}, None
 
     monkeypatch.setattr(run, "_run_baseline", fake_training)
     run.run_cell(cell)
