@@ -10,6 +10,7 @@ import pathlib
 
 import gymnasium
 import jax
+import jax.flatten_util
 import jax.numpy as jnp
 import mujoco
 import numpy as np
@@ -241,3 +242,49 @@ def test_no_backend_is_a_clear_error(monkeypatch):
         assert "egl is not installed" in str(info.value) and "osmesa is not installed" in str(info.value)
     finally:
         mujoco_render.gl_backend.cache_clear()
+
+
+def _reference_accelerations(arm, q, qd, tau):
+    """qdd by a dense LAPACK solve of the stacked mass matrix (a different path from the unrolled Cholesky)."""
+    rhs = tau - planar_arm.bias_torques(arm, q, qd) - arm.damping * qd
+    return jnp.linalg.solve(planar_arm.mass_matrix(arm, q), rhs)
+
+
+@pytest.mark.slow  # ~25 s a case (compiling jacrev and the Hessian); the default run checks the dynamics' gradients
+# against central differences in tests/test_conformance_task.py
+@pytest.mark.parametrize("task_id", ARM_IDS)
+def test_the_implicit_derivative_of_the_forward_dynamics_is_exact(x64, task_id):
+    """joint_accelerations' custom jvp (dqdd = -M^-1 dr at fixed qdd) equals central finite differences in q, qd,
+    tau and the arm's parameters, forward and reverse, and its second derivative in q equals that of a LAPACK
+    solve."""
+    task = cacto_envs.make_task(task_id)
+    arm = task.default_params().arm
+    # nonzero armature and damping, so that their terms are checked too
+    arm = jax.tree_util.tree_map(lambda a: a + 0.05 * (1.0 + jnp.arange(a.size, dtype=a.dtype).reshape(a.shape)), arm)
+    n = arm.lengths.shape[0]
+    q, qd, tau = (s[0] for s in _random_arm_states(task, n, seed=7))
+    q, qd, tau = jnp.asarray(q), jnp.asarray(qd), jnp.asarray(tau)
+    args = (arm, q, qd, tau)
+    flat, unravel = jax.flatten_util.ravel_pytree(args)
+    f = lambda v: planar_arm.joint_accelerations(*unravel(v))  # noqa: E731
+    f_ref = lambda v: _reference_accelerations(*unravel(v))  # noqa: E731
+    h = 1e-6
+    steps = h * jnp.eye(flat.size)
+
+    @jax.jit
+    def everything(v):
+        return dict(
+            value=f(v),
+            value_ref=f_ref(v),
+            fwd=jax.jacfwd(f)(v),
+            rev=jax.jacrev(f)(v),
+            fd=(jax.vmap(f)(v + steps) - jax.vmap(f)(v - steps)).T / (2 * h),
+            hess=jax.hessian(lambda q: jnp.sum(planar_arm.joint_accelerations(arm, q, qd, tau) ** 2))(q),
+            hess_ref=jax.hessian(lambda q: jnp.sum(_reference_accelerations(arm, q, qd, tau) ** 2))(q),
+        )
+
+    out = {k: np.asarray(v) for k, v in everything(flat).items()}
+    np.testing.assert_allclose(out["value"], out["value_ref"], rtol=1e-12)
+    np.testing.assert_allclose(out["fwd"], out["rev"], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(out["fwd"], out["fd"], rtol=1e-5, atol=1e-6 * np.max(np.abs(out["fd"])))
+    np.testing.assert_allclose(out["hess"], out["hess_ref"], rtol=1e-8, atol=1e-10 * np.max(np.abs(out["hess_ref"])))
