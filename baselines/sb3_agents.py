@@ -74,6 +74,7 @@ import json
 import os
 import pickle
 import random
+import warnings
 from collections.abc import Callable
 from pathlib import Path
 from typing import Any
@@ -419,7 +420,9 @@ def _load_training_state(algorithm: str, state_dir: Path, venv) -> BaseAlgorithm
     """The model of a training state, on ``venv``, with its replay buffer and the saved RNG states."""
     model = _ALGORITHMS[algorithm].load(state_dir / _MODEL_FILE, env=venv, device="cpu")
     if (state_dir / _BUFFER_FILE).is_file():
-        model.load_replay_buffer(state_dir / _BUFFER_FILE)
+        with warnings.catch_warnings():  # HER truncates the episode under way at the save: right, the envs restart
+            warnings.filterwarnings("ignore", message="The last trajectory in the replay buffer will be truncated")
+            model.load_replay_buffer(state_dir / _BUFFER_FILE)
     model._last_obs = None  # saved with the model; the new envs start new episodes (learn resets them)
     rng = pickle.loads((state_dir / _RNG_FILE).read_bytes())
     random.setstate(rng["python"])

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from baselines import registry
-from baselines.api import Budget
+from baselines.api import Budget, saved_progress
 from baselines.sb3_agents import HYPERPARAMS, resolve_hyperparameters
 from baselines.sb3_her import HER_ROW, SB3HERPolicy
 
@@ -75,3 +75,26 @@ def test_a_tiny_her_run_acts_in_the_env(monkeypatch, tmp_path):
         policy.act(np.zeros((2, 3), np.float32))
     with pytest.raises(ValueError, match="trained for"):
         SB3HERPolicy.load(tmp_path / "policy_250", "CactoSingleIntegrator-v0")
+
+
+def test_a_killed_her_run_resumes_with_its_replay_buffer(monkeypatch, tmp_path):
+    """Killed during the 2nd checkpoint's callback, resumed: the uninterrupted run's checkpoints and update counts
+    (HerReplayBuffer saved and loaded with the new env; the episode under way at the save is truncated)."""
+    monkeypatch.setitem(HYPERPARAMS["sac"]["tasks"], TASK, {**HYPERPARAMS["sac"]["tasks"][TASK], **TINY})
+    budget = Budget(env_steps=300, checkpoints=2)
+    full, seen = [], []
+    registry.get("sb3-sac-her").train(TASK, 0, budget, callback=lambda c, p: full.append(c), run_dir=tmp_path / "a")
+
+    def killed(ckpt, policy):
+        if seen:
+            raise KeyboardInterrupt
+        seen.append(ckpt)
+
+    with pytest.raises(KeyboardInterrupt):
+        registry.get("sb3-sac-her").train(TASK, 0, budget, callback=killed, run_dir=tmp_path / "b")
+    saved = saved_progress(tmp_path / "b")
+    assert saved.checkpoints_passed == 1 and (tmp_path / "b" / saved.state / "replay_buffer.pkl").is_file()
+    registry.get("sb3-sac-her").train(
+        TASK, 0, budget, callback=lambda c, p: seen.append(c), run_dir=tmp_path / "b", resume=True
+    )
+    assert [(c.env_steps, c.updates, c.final) for c in seen] == [(c.env_steps, c.updates, c.final) for c in full]
