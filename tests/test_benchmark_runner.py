@@ -133,6 +133,13 @@ def test_a_killed_cell_that_cannot_resume_restarts_from_scratch(tmp_path, monkey
     assert seen == [] and "restarting from scratch: brax-ppo cannot resume" in capsys.readouterr().out
 
 
+def test_a_ray_cells_kept_policy_comes_back_with_its_result(tmp_path):
+    out = {"policy": {"path": "policy", "bytes": 5, "why": ""}, "_policy_files": {"actor/a.npz": b"12345"}}
+    run._unpack_policy(out, tmp_path / "T__algo__s0.policy")
+    assert (tmp_path / "T__algo__s0.policy" / "actor" / "a.npz").read_bytes() == b"12345"
+    assert out == {"policy": {"path": "T__algo__s0.policy", "bytes": 5, "why": ""}}
+
+
 def _spec(cell):
     return {
         "suite": cell["suite"],
