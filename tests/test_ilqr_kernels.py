@@ -63,26 +63,6 @@ def test_cholesky_solve_matches_numpy(m):
     np.testing.assert_allclose(np.moveaxis(np.asarray(x), -1, 0), np.linalg.solve(h, b), rtol=1e-9, atol=1e-10)
 
 
-@pytest.mark.parametrize("loop", [True, False])
-def test_forward_jacobian_equals_jacfwd(monkeypatch, loop):
-    """The jvp-per-coordinate Jacobian (and its jacfwd fallback above JVP_LOOP_MAX) has jacfwd's structure and values,
-    for an array output, a tuple output and an argument with no coordinates."""
-    monkeypatch.setattr(derivatives, "JVP_LOOP_MAX", 16 if loop else 0)
-    x, u, empty = jnp.asarray([0.3, -1.2, 2.0]), jnp.asarray([0.5, 4.0]), jnp.zeros((0,))
-    fns = (
-        (lambda x, u: jnp.sin(x) * jnp.sum(u**2) + x[::-1] * u[0], (x, u)),
-        (lambda x, u: (jnp.cos(x) * u[1], jnp.exp(u) * x[0]), (x, u)),
-        (lambda x, e: jnp.tanh(x) + jnp.sum(e), (x, empty)),
-    )
-    for fn, args in fns:
-        ref = jax.jacfwd(fn, argnums=tuple(range(len(args))))(*args)
-        ours = derivatives.forward_jacobian(fn, args)
-        assert jax.tree_util.tree_structure(ours) == jax.tree_util.tree_structure(ref)
-        for a, b in zip(jax.tree_util.tree_leaves(ours), jax.tree_util.tree_leaves(ref), strict=True):
-            assert a.shape == b.shape
-            np.testing.assert_allclose(a, b, rtol=1e-6)
-
-
 def _box_qp_brute(h, g, lo, hi):
     """Exact box QP: for every assignment of each coordinate to {free, lower, upper}, solve and keep the best
     feasible point."""

@@ -193,36 +193,6 @@ def _probe_derivatives(task: Task, params: Params, key: jax.Array, n_probes: int
 # ---- per-problem kernels (unbatched) --------------------------------------------------------------------
 
 
-#: Jacobians are built from one jvp per input coordinate (a loop unrolled at trace time) when the inputs have at most
-#: this many coordinates in all, else by ``jax.jacfwd`` (whose vmap over the tangent basis compiles once, whatever
-#: the size). Measured (one CPU core, 100 000 steps in the solver's batch-last layout): the dynamics Jacobian
-#: 10.5 -> 2.2 ms on the point mass, 98 -> 56 ms on the car; the cost Hessian 58 -> 25 ms on the point mass.
-JVP_LOOP_MAX = 16
-
-
-def forward_jacobian(fn, args: tuple[jax.Array, ...]):
-    """``jax.jacfwd(fn, argnums=(0, .., len(args) - 1))(*args)`` for vector ``args``, the same structure and values:
-    each leaf of ``fn``'s output replaced by a tuple over the args of its Jacobian (the leaf's shape plus a
-    trailing axis of ``args[a].shape[0]``). Up to ``JVP_LOOP_MAX`` coordinates in all it is one jvp per basis
-    vector (see there), else jacfwd itself.
-    """
-    if sum(a.shape[0] for a in args) > JVP_LOOP_MAX:
-        return jax.jacfwd(fn, argnums=tuple(range(len(args))))(*args)
-    per_arg = []
-    for a, arg in enumerate(args):
-        basis = jnp.eye(arg.shape[0], dtype=arg.dtype)
-        cols = [
-            jax.jvp(fn, args, tuple(basis[i] if b == a else jnp.zeros_like(other) for b, other in enumerate(args)))[1]
-            for i in range(arg.shape[0])
-        ]
-        if cols:
-            per_arg.append(jax.tree_util.tree_map(lambda *c: jnp.stack(c, axis=-1), *cols))
-        else:
-            shapes = jax.eval_shape(fn, *args)
-            per_arg.append(jax.tree_util.tree_map(lambda sd: jnp.zeros(sd.shape + (0,), sd.dtype), shapes))
-    return jax.tree_util.tree_map(lambda *leaves: tuple(leaves), *per_arg)
-
-
 def _sub_derivatives(fn, args: tuple[jax.Array, ...], used: tuple[tuple[int, ...], ...]):
     """Gradient and Hessian of fn(*args) with respect to the ``used`` coordinates of each argument only.
 
@@ -240,16 +210,18 @@ def _sub_derivatives(fn, args: tuple[jax.Array, ...], used: tuple[tuple[int, ...
     def sub(*parts):
         return fn(*[substitute(arg, u, p) for arg, u, p in zip(args, used, parts)])
 
-    grad = jax.grad(sub, argnums=tuple(range(len(args))))
+    argnums = tuple(range(len(args)))
+    grad = jax.grad(sub, argnums=argnums)
     parts = tuple(
         arg if tuple(u) == tuple(range(arg.shape[0])) else jnp.stack([arg[i] for i in u]) for arg, u in zip(args, used)
     )
-    return grad(*parts), forward_jacobian(grad, parts)
+    hess, grads = jax.jacfwd(lambda *p: (grad(*p), grad(*p)), argnums=argnums, has_aux=True)(*parts)
+    return grads, hess
 
 
 def step_derivatives(task: Task, params: Params, x, u, structure: CostStructure):
     """At one step: fx, fu, and the used-coordinate blocks (gx, gu, hxx, huu, hux) of the running cost."""
-    fx, fu = forward_jacobian(lambda x, u: task.dynamics(x, u, params), (x, u))
+    fx, fu = jax.jacfwd(task.dynamics, argnums=(0, 1))(x, u, params)
     (gx, gu), ((hxx, _), (hux, huu)) = _sub_derivatives(
         lambda x, u: task.running_cost(x, u, params), (x, u), (structure.x_used, structure.u_used)
     )
