@@ -7,12 +7,13 @@ The search itself (the warm-start families, the padded batched solves, the neigh
 scores, the atomic merge) is library code: ``cacto_algo.reference`` (its families in
 ``cacto_algo.warm_start_families``). This script runs it per task and writes the results. ``--rows-only`` keeps
 each task's searched entry and only (re)computes its two rows of the held constant actions, "best constant" and the
-oracle "best constant per point" (``cacto_algo.reference.update_constant_rows``: the 32 constants solved at the
-rows' budget on the grid, a minute or a few per task on one core).
+oracle "best constant per point" (``cacto_algo.reference.update_constant_rows``: the 32 constants, 52 for the
+manipulator, solved at the rows' budget on the grid, a minute or a few per task on one core).
 
 Writes cacto_algo/data/reference_optimum.json (package data, ``evaluate.reference_path()``; merged per task:
 ``--tasks`` updates only those entries, atomically) and benchmarks/results/reference_optimum.png (per task: the grid
-coloured by J_best and by J_naive - J_best; next to the JSON when ``--out`` names another file). By default every
+coloured by J_best and by J_naive - J_best; next to the JSON when ``--out`` names another file; the manipulator's
+grid is in end-effector space, so it shares the axes). By default every
 task runs in its own process (compiled programs of several tasks in one process exhaust LLVM's memory mappings,
 see benchmarks/trajopt.py).
 """
@@ -34,7 +35,7 @@ from cacto_algo.reference import merge_task, search_task, update_constant_rows
 RESULTS = Path(__file__).parent / "results"
 OUT_JSON = reference_path()
 OUT_PNG = RESULTS / "reference_optimum.png"
-DEFAULT_TASKS = ("CactoPointMass-v0", "CactoSingleIntegrator-v0", "CactoDubinsCar-v0")
+DEFAULT_TASKS = ("CactoPointMass-v0", "CactoSingleIntegrator-v0", "CactoDubinsCar-v0", "CactoManipulator-v0")
 
 
 def plot(path: Path = OUT_JSON, out: Path = OUT_PNG) -> None:

@@ -19,8 +19,10 @@ already reach G ~ 0.85-0.99), so R is the score that tells a good provider from 
 
 The reference rows (``REFERENCE_ROWS``) are warm starts that need no learning: the fixed rows (naive, constant
 push, side push: ``reference_actions``) and, where the task's reference optimum holds them, the constant rows of
-the search's 32 held constant actions, "best constant" (the one with the lowest mean TO cost over the grid) and
-"best constant per point" (per point the lowest TO cost over them). The last one is an ORACLE (``ORACLE_ROWS``):
+the search's held constant actions (32 in 2-D, 52 for the manipulator), "best constant" (the one with the lowest
+mean TO cost over the grid) and "best constant per point" (per point the lowest TO cost over them). A task has a
+subset of them (``task_rows``): the pushes are 2-D action-space rows of the point masses and the car, so the
+manipulator (3 joint torques) has naive and the constant rows only. The last one is an ORACLE (``ORACLE_ROWS``):
 it picks per point with knowledge of the TO results, so it is an upper bound of constant warm starts, not a
 provider, and never a row to beat (``PROVIDER_ROWS``).
 
@@ -85,8 +87,9 @@ class EvalGrid:
 
 def has_hard_region_grid(task: Task) -> bool:
     """Whether the protocol evaluates ``task`` on the Hard Region grid: a navigation task with ``rest_state_at``
-    and 2-D controls (the others are evaluated on :func:`sampled_start_states`)."""
-    return bool(getattr(task, "navigation", False) and hasattr(task, "rest_state_at") and task.control_dim == 2)
+    (the point masses, the car, the manipulator in end-effector space; the others are evaluated on
+    :func:`sampled_start_states`)."""
+    return bool(getattr(task, "navigation", False) and hasattr(task, "rest_state_at"))
 
 
 def sampled_start_states(task: Task, params: Params, count: int, seed: int) -> np.ndarray:
@@ -326,9 +329,11 @@ def warmstart_costs(
 
 # ---- the reference rows: warm starts that need no learning --------------------------------------------------
 
-#: The reference rows fixed by a rule (``reference_actions``): they apply to any grid, with no search.
+#: The reference rows fixed by a rule (``reference_actions``): they apply to any grid, with no search. "naive" applies
+#: to every task; the pushes to the navigation tasks with 2-D actions only (``task_rows``).
 FIXED_ROWS = ("naive", "constant push", "side push")
-#: The reference rows picked from the reference search's held constant actions (16 directions x magnitudes 1, 0.5,
+#: The reference rows picked from the reference search's held constant actions (in 2-D 16 directions x magnitudes
+#: 1, 0.5; in 3-D the 26 directions of {-1, 0, 1}^3 x the same magnitudes,
 #: ``cacto_algo.warm_start_families.constant_actions``; ``cacto_algo.reference.constant_rows``), solved at the rows'
 #: budget and stored in the reference optimum: present only where the task's entry holds them.
 #:   best constant            the one constant action whose TO cost, averaged over the grid, is lowest (a provider);
@@ -341,9 +346,36 @@ REFERENCE_ROWS = FIXED_ROWS + CONSTANT_ROWS
 ORACLE_ROWS = ("best constant per point",)
 #: The reference rows that are providers: a warm start a user could run without the results (rows to beat).
 PROVIDER_ROWS = tuple(name for name in REFERENCE_ROWS if name not in ORACLE_ROWS)
+#: The fixed rows of every task: zero controls are a warm start of any task.
+UNIVERSAL_ROWS = ("naive",)
 
 
-def reference_actions(task: Task, points) -> dict[str, np.ndarray]:
+def fixed_rows(task: Task) -> tuple[str, ...]:
+    """The fixed rows (``FIXED_ROWS``) ``task`` has: all three for a navigation task with 2-D actions (the pushes are
+    2-D action-space rows), "naive" alone for any other task (e.g. the manipulator's 3 joint torques)."""
+    return FIXED_ROWS if getattr(task, "navigation", False) and task.control_dim == 2 else UNIVERSAL_ROWS
+
+
+def task_rows(task: Task) -> tuple[str, ...]:
+    """The reference rows ``task`` can have, in ``REFERENCE_ROWS`` order: its :func:`fixed_rows`, and on the Hard
+    Region grid the constant rows (``CONSTANT_ROWS``: present where its reference optimum holds them)."""
+    return fixed_rows(task) + (CONSTANT_ROWS if has_hard_region_grid(task) else ())
+
+
+def _missing_rows(task: Task, rows) -> None:
+    """Raise the ValueError of rows that are unknown, or that ``task`` does not have (:func:`task_rows`)."""
+    unknown = set(rows or ()) - set(REFERENCE_ROWS)
+    if unknown:
+        raise ValueError(f"unknown reference rows {sorted(unknown)}; choose from {REFERENCE_ROWS}")
+    lacking = [name for name in REFERENCE_ROWS if name in set(rows or ()) - set(task_rows(task))]
+    if lacking:
+        raise ValueError(
+            f"{task.id} has no reference row {lacking}: its rows are {task_rows(task)} (the pushes are 2-D "
+            f"action-space rows of the navigation tasks with 2 actions)"
+        )
+
+
+def reference_actions(task: Task, points, rows: tuple[str, ...] | None = None) -> dict[str, np.ndarray]:
     """The fixed reference rows (``FIXED_ROWS``) as Gymnasium actions held for the whole episode, [K, T, m] each.
 
       naive          a = 0 (physical zero controls for the symmetric bounds of the navigation tasks);
@@ -352,25 +384,34 @@ def reference_actions(task: Task, points) -> dict[str, np.ndarray]:
                      go around the obstacles on the side one starts on.
     On the point masses the second action component is the y acceleration / velocity, so the pushes send the
     point up (or to its own side); on the car it is the jerk, so they mean "speed up along the initial heading"
-    (forwards, or backwards below the axis). They are defined in action space so that they apply to every
-    navigation task with 2-D controls alike.
+    (forwards, or backwards below the axis). They are defined in a 2-D action space, so only the navigation tasks
+    with 2-D controls have them (:func:`fixed_rows`); the manipulator's fixed row is "naive" alone.
+
+    Args:
+      task: a navigation task.
+      points: the grid points [K, 2].
+      rows: the fixed rows wanted (default all the task has, :func:`fixed_rows`).
 
     Raises:
-      ValueError: the task is not a navigation task, or its controls are not 2-D.
+      ValueError: the task is not a navigation task; a wanted row is unknown, not a fixed row, or one the task
+        lacks (a push of a task without 2-D controls).
     """
     if not getattr(task, "navigation", False):
         raise ValueError(f"{task.id} is not a navigation task: the push reference rows do not apply")
-    if task.control_dim != 2:
-        raise ValueError(f"{task.id} has {task.control_dim}-D controls: the push reference rows need 2-D controls")
+    rows = fixed_rows(task) if rows is None else tuple(rows)
+    not_fixed = set(rows) - set(FIXED_ROWS)
+    if not_fixed:
+        raise ValueError(f"{sorted(not_fixed)} are not fixed rows ({FIXED_ROWS})")
+    _missing_rows(task, rows)
     points = np.asarray(points)
-    k, t = points.shape[0], task.horizon
-    side = np.where(points[:, 1] >= 0.0, 1.0, -1.0)
-    hold = lambda a: np.broadcast_to(np.asarray(a, np.float32)[:, None, :], (k, t, 2)).copy()  # noqa: E731
-    return {
-        "naive": np.zeros((k, t, 2), np.float32),
-        "constant push": hold(np.tile([0.0, 1.0], (k, 1))),
-        "side push": hold(np.stack([np.zeros(k), side], axis=1)),
-    }
+    k, t, m = points.shape[0], task.horizon, task.control_dim
+    out = {"naive": np.zeros((k, t, m), np.float32)}
+    if m == 2:
+        side = np.where(points[:, 1] >= 0.0, 1.0, -1.0)
+        hold = lambda a: np.broadcast_to(np.asarray(a, np.float32)[:, None, :], (k, t, 2)).copy()  # noqa: E731
+        out["constant push"] = hold(np.tile([0.0, 1.0], (k, 1)))
+        out["side push"] = hold(np.stack([np.zeros(k), side], axis=1))
+    return {name: out[name] for name in FIXED_ROWS if name in rows}
 
 
 def reference_warm_starts(
@@ -385,26 +426,27 @@ def reference_warm_starts(
 
     The fixed rows follow :func:`reference_actions` ("naive" is exactly zero controls, the ``us_init=None`` of
     ``solve_batch``); the constant rows (``CONSTANT_ROWS``) hold, at each grid point, the action the reference
-    optimum stores for that row and point (``ReferenceOptimum.held_actions``).
+    optimum stores for that row and point (``ReferenceOptimum.held_actions``). A task has the rows of
+    :func:`task_rows` (the manipulator: naive and the constant rows).
 
     Args:
-      task: a navigation task with 2-D controls.
+      task: a navigation task.
       grid: the start states; a constant row needs each of its points among the reference's.
       params: task params (default ``task.default_params()``).
       reference: where the constant rows' actions come from (default ``load_reference(task.id)``, read only
         when a constant row is wanted).
-      rows: the rows wanted, in ``REFERENCE_ROWS`` order; default every row the task has: the fixed rows, and
+      rows: the rows wanted, in ``REFERENCE_ROWS`` order; default every row the task has: its fixed rows, and
         the constant rows the reference holds.
 
     Raises:
-      ValueError: the task is not a navigation task or its controls are not 2-D; a named row is unknown or
-        its reference lacks it; a grid point is not in the reference (a constant row).
+      ValueError: the task is not a navigation task; a named row is unknown, one the task lacks (a push of the
+        manipulator: :func:`task_rows`), or its reference lacks it; a grid point is not in the reference (a
+        constant row).
     """
     params = task.default_params() if params is None else params
-    fixed = reference_actions(task, grid.points)  # the task checks
-    unknown = set(rows or ()) - set(REFERENCE_ROWS)
-    if unknown:
-        raise ValueError(f"unknown reference rows {sorted(unknown)}; choose from {REFERENCE_ROWS}")
+    _missing_rows(task, rows)
+    wanted_fixed = fixed_rows(task) if rows is None else tuple(n for n in rows if n in FIXED_ROWS)
+    fixed = reference_actions(task, grid.points, wanted_fixed)  # the task checks
     held = {}
     if rows is None or set(rows) & set(CONSTANT_ROWS):
         reference = load_reference(task.id) if reference is None else reference
@@ -425,7 +467,7 @@ def reference_warm_starts(
 
 
 def _held_on_grid(reference: ReferenceOptimum, grid: EvalGrid, rows, horizon: int) -> dict[str, np.ndarray]:
-    """The reference's held actions of the wanted constant rows at the grid's points, as [K, T, 2] actions."""
+    """The reference's held actions of the wanted constant rows at the grid's points, as [K, T, m] actions."""
     wanted = [name for name in CONSTANT_ROWS if name in reference.held_actions and (rows is None or name in rows)]
     if not wanted:
         return {}
@@ -435,8 +477,8 @@ def _held_on_grid(reference: ReferenceOptimum, grid: EvalGrid, rows, horizon: in
         raise ValueError(f"grid points not in the reference optimum of {reference.task_id}: no constant rows there")
     out = {}
     for name in wanted:
-        a = np.asarray(reference.held_actions[name], np.float32)[np.asarray(at, int)]  # [K, 2]
-        out[name] = np.broadcast_to(a[:, None, :], (a.shape[0], horizon, 2)).copy()
+        a = np.asarray(reference.held_actions[name], np.float32)[np.asarray(at, int)]  # [K, m]
+        out[name] = np.broadcast_to(a[:, None, :], (a.shape[0], horizon, a.shape[1])).copy()
     return out
 
 
@@ -493,15 +535,16 @@ def load_reference(task_id: str, path: Path | str | None = None) -> ReferenceOpt
 
 
 def _held_actions(entry: dict) -> dict[str, np.ndarray]:
-    """The held Gymnasium actions [K, 2] of the stored rows that record them ("actions" per point, or one
+    """The held Gymnasium actions [K, m] of the stored rows that record them ("actions" per point, or one
     "action" for every point: the constant rows)."""
     k = len(entry["points"])
     out = {}
     for name, row in entry["rows"].items():
         if "actions" in row:
-            out[name] = np.asarray(row["actions"], np.float32).reshape(k, 2)
+            out[name] = np.asarray(row["actions"], np.float32).reshape(k, -1)
         elif "action" in row:
-            out[name] = np.broadcast_to(np.asarray(row["action"], np.float32), (k, 2)).copy()
+            action = np.asarray(row["action"], np.float32)
+            out[name] = np.broadcast_to(action, (k, action.shape[-1])).copy()
     return out
 
 
@@ -513,9 +556,9 @@ def reference_scores(task: Task, reference: ReferenceOptimum | None = None) -> d
 
     With a reference (given, or the committed one of ``load_reference``) the stored costs of each row it holds
     are scored, no solve: the fixed rows, and the constant rows where its entry has them ("best constant per
-    point" is an oracle, ``ORACLE_ROWS``); with none the fixed rows are solved on the grid (:func:`default_config`)
-    and scored with R = G = NaN (the constant rows need the search). The rows do not change during training: the
-    default case is computed once per task id.
+    point" is an oracle, ``ORACLE_ROWS``); with none the task's fixed rows (:func:`fixed_rows`) are solved on the
+    grid (:func:`default_config`) and scored with R = G = NaN (the constant rows need the search). The rows do
+    not change during training: the default case is computed once per task id.
     """
     if reference is not None:
         return {name: score(reference.rows[name], reference) for name in REFERENCE_ROWS if name in reference.rows}
@@ -527,7 +570,7 @@ def reference_scores(task: Task, reference: ReferenceOptimum | None = None) -> d
             grid = hard_region_grid(task)
             rows = {
                 name: score(solve_from_warm_starts(task, grid.x0s, us), None)
-                for name, us in reference_warm_starts(task, grid, rows=FIXED_ROWS).items()
+                for name, us in reference_warm_starts(task, grid, rows=fixed_rows(task)).items()
             }
         _ROW_SCORES[task.id] = rows
     return dict(_ROW_SCORES[task.id])
@@ -542,7 +585,7 @@ def evaluate_provider(
     """The rows a training loop logs: the reference rows (cached per task) and the provider's ("policy").
 
     Args:
-      task: a navigation task with 2-D controls (default params).
+      task: a navigation task (default params).
       provider: a JAX policy (see :func:`policy_rollout`), warm starts [K, T, m] on the grid, or None (naive).
       reference: default ``load_reference(task.id)``.
       config: iLQR settings of the provider's solve (default :func:`default_config`, as the rows).

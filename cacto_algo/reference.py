@@ -3,14 +3,18 @@
 For each feasible Hard-Region grid point (cacto_algo.evaluate.hard_region_grid) iLQR (solve_batch, float32)
 runs from many warm starts, and the lowest cost any of them reaches is that point's best known cost J_best,i,
 the yardstick of the best-basin rate R and the gap closed G (cacto_algo.evaluate). The warm-start families,
-all written as Gymnasium actions in [-1, 1]^2 held or switched over the episode (``cacto_algo.warm_start_families``):
+all written as Gymnasium actions in [-1, 1]^m held or switched over the episode (``cacto_algo.warm_start_families``):
 
-  reference rows  naive (zero), constant push (0, +1), side push (0, sign p_y): solved with the evaluation's
-                  own settings (``evaluate.default_config``, the naive p99 budget) -- their costs are the rows
-                  every provider is compared with, and they are candidates for the best too;
-  constant        one action held for the whole episode: 16 directions x 2 magnitudes (1, 0.5);
-  two-phase       one action for a fraction of the episode, then another;
+  reference rows  the task's fixed rows (``evaluate.fixed_rows``): naive (zero), and in 2-D constant push (0, +1)
+                  and side push (0, sign p_y); the manipulator (3 joint torques) has naive alone. Solved with the
+                  evaluation's own settings (``evaluate.default_config``, the naive p99 budget) -- their costs are
+                  the rows every provider is compared with, and they are candidates for the best too;
+  constant        one action held for the whole episode: 16 directions x 2 magnitudes (1, 0.5); in 3-D (the
+                  manipulator) the 26 directions of {-1, 0, 1}^3 x the same magnitudes;
+  two-phase       one action for a fraction of the episode, then another (the manipulator: accelerate, brake);
   heading         (the car only) per start heading: turn in place to a compass heading, then speed up;
+  via point       (the manipulator only) an end-effector path out, round the obstacles (above or below) and in to
+                  the goal, by ``manipulator_ik`` to joint targets, tracked by a PD law in closed loop;
   random smooth   a few random smooth sequences per point (3 cosine modes per axis, seeded);
   neighbours      the best TO controls of the 8 adjacent grid points used as warm starts here (for a point
                   mass the same controls from a shifted start give the shifted path), repeated for a few rounds
@@ -18,8 +22,11 @@ all written as Gymnasium actions in [-1, 1]^2 held or switched over the episode 
                   until none improves; a best that stopped at the cap is also continued from itself.
 The search solves run with a larger cap than the evaluation, since a best known cost should not be limited by
 the cap (``SEARCH``): 2x the naive budget on the point mass, 4x on the single integrator (whose budget of 61
-stopped 12% of the search solves at 2x), 1x on the car (550 already). The problems go in batches of 1024-2048,
-each padded to one of iLQR's bucket sizes so that the solves share compilations.
+stopped 12% of the search solves at 2x), 1x on the car (550 already) and on the manipulator (221: 178 of its
+12 374 search solves, 1.4%, stopped at the cap, and a best that did is continued from itself in the neighbour
+rounds; a cap up to 255 shares the rows' compilations, a larger one compiles every bucket again, ~8 min on one
+core). The problems go in batches of 1024-2048, each padded to one of iLQR's bucket sizes so that the solves
+share compilations.
 
 Recorded per task (:func:`search_task`): per point the best cost, the family whose solution it is (the lowest
 cost wins, however small the margin: "neighbours" often wins by last-digit differences of an equivalent
@@ -27,8 +34,9 @@ solution), the costs and scores (mean cost, R, G) of the reference rows; per fam
 like a provider (how strong each family is alone); each held constant action scored as a provider on its own
 (the best single constant control; solved with the search cap); problem counts, capped solves and timings.
 
-Two more reference rows come from the held constants, solved at the ROWS' budget (``evaluate.default_config``,
-like every row; with the search cap where it is the same, else solved again, :func:`held_constant_rows`):
+Two more reference rows come from the held constants (32 in 2-D, 52 in 3-D), solved at the ROWS' budget
+(``evaluate.default_config``, like every row; with the search cap where it is the same, else solved again,
+:func:`held_constant_rows`):
   best constant            the one held constant action whose TO cost, averaged over the grid, is lowest: a
                            provider (one fixed action for every point, chosen once per task);
   best constant per point  per point the lowest TO cost over the held constants: an ORACLE, not a provider (it
@@ -57,16 +65,18 @@ from cacto_algo import evaluate
 from cacto_algo.config import ILQRConfig
 from cacto_algo.provenance import provenance
 from cacto_algo.run import write_json
-from cacto_algo.warm_start_families import CAR_PREFIX, constant_actions, family_actions
+from cacto_algo.warm_start_families import CAR_PREFIX, MANIPULATOR_PREFIX, constant_actions, family_actions
 from cacto_envs import functional
 
 #: per task: the largest batch of a search solve, the search cap (x the naive budget), and the
 #: number of random smooth sequences per point. The car solves ~15-40 problems/s on 2 CPU cores (mean ~160
-#: iterations), the point mass ~25-135/s at a cap of 354.
+#: iterations), the point mass ~25-135/s at a cap of 354, the manipulator ~16/s on one core (its 10 080 family
+#: problems in 644 s, compilations loaded from JAX's persistent cache; compiling its 13 buckets takes ~8 min).
 SEARCH = {
     "CactoPointMass-v0": dict(chunk=2048, cap_factor=2.0, n_random=16),
     "CactoSingleIntegrator-v0": dict(chunk=2048, cap_factor=4.0, n_random=16),
     "CactoDubinsCar-v0": dict(chunk=1024, cap_factor=1.0, n_random=8),
+    "CactoManipulator-v0": dict(chunk=1024, cap_factor=1.0, n_random=8),
 }
 DEFAULT_SEARCH = dict(chunk=1024, cap_factor=1.0, n_random=8)  #: the settings of a task not in ``SEARCH``
 NEIGHBOUR_ROUNDS = 6  #: at most this many rounds of neighbour warm starts
@@ -202,7 +212,7 @@ def _families_stage(task, params, x0s, families: dict, best: Best, config: ILQRC
         f = a.shape[1]
         idx.append(np.repeat(np.arange(k), f))
         labels += [name] * (k * f)
-        actions.append(a.reshape(k * f, t, 2))
+        actions.append(a.reshape(k * f, t, a.shape[-1]))
         problems[name] = k * f
     idx, labels, actions = np.concatenate(idx), np.asarray(labels, object), np.concatenate(actions)
     us = np.asarray(to_control(jnp.asarray(actions)))
@@ -243,6 +253,17 @@ def _neighbours_stage(task, grid, x0s, best: Best, config: ILQRConfig, chunk: in
 
 
 def _family_descriptions(task_id: str, has_heading: bool, n_random: int, seed: int) -> dict[str, str]:
+    if task_id.startswith(MANIPULATOR_PREFIX):
+        return {
+            "reference rows": "naive (evaluate.reference_warm_starts; the pushes are 2-D rows), rows' budget",
+            "constant": "the 26 directions of {-1, 0, 1}^3 normalised x magnitudes (1, 0.5), held",
+            "two-phase": "a for 25/40/50% of the episode, then -a as long, then 0; a = +-(1, 0, 0), +-(1, b, b), "
+            "b = +-0.5",
+            "via point": "end-effector out to r_out (none, 18, 24 m), round the base half way (above or below), in "
+            "to the goal, 2 schedules; manipulator_ik joint targets tracked by a computed-torque PD law, clipped",
+            "random smooth": f"{n_random} per point, 3 cosine modes per axis (3 axes), seed {seed}",
+            "neighbours": f"best controls of the 8 adjacent points, up to {NEIGHBOUR_ROUNDS} rounds",
+        }
     car = task_id.startswith(CAR_PREFIX)
     return {
         "reference rows": "naive, constant push, side push (evaluate.reference_warm_starts), rows' budget",
@@ -266,7 +287,7 @@ def search_task(task_id: str, seed: int = 0) -> dict:
     """The reference-optimum search of one task (prints each stage's progress).
 
     Args:
-      task_id: a registered navigation task with 2 actions (settings from ``SEARCH``, else ``DEFAULT_SEARCH``).
+      task_id: a registered navigation task (settings from ``SEARCH``, else ``DEFAULT_SEARCH``).
       seed: the seed of the random smooth family.
 
     Returns:
@@ -296,7 +317,7 @@ def search_task(task_id: str, seed: int = 0) -> dict:
     # 1. the reference rows, with the evaluation's own settings
     t0 = time.perf_counter()
     rows = {}
-    for name, us in evaluate.reference_warm_starts(task, grid, params, rows=evaluate.FIXED_ROWS).items():
+    for name, us in evaluate.reference_warm_starts(task, grid, params, rows=evaluate.fixed_rows(task)).items():
         rows[name] = evaluate.solve_from_warm_starts(task, x0s, us, params, row_config)
         best.offer(np.arange(k), rows[name], name)
     stages["reference rows"] = time.perf_counter() - t0
@@ -316,12 +337,13 @@ def search_task(task_id: str, seed: int = 0) -> dict:
     rounds, neighbour_capped = _neighbours_stage(task, grid, x0s, best, search_config, chunk)
     capped += neighbour_capped
     stages["neighbours"] = time.perf_counter() - t0
-    problems = {"reference rows": 3 * k, **family_problems, "neighbours": int(sum(r["problems"] for r in rounds))}
+    n_neighbours = int(sum(r["problems"] for r in rounds))
+    problems = {"reference rows": len(rows) * k, **family_problems, "neighbours": n_neighbours}
 
     # 4. the held constants at the rows' budget (the two constant rows): the search's own solves where its
     # settings are the rows' (the car), else solved again with the rows' budget (and offered to the best too)
     t0 = time.perf_counter()
-    constant = constant_actions(t)[:, 0]
+    constant = constant_actions(t, dim=m)[:, 0]
     if search_config == row_config:
         held_cost, held_success = family_costs["constant"], family_success["constant"]
         source = "the search's constant family (its settings are the rows')"
@@ -396,23 +418,23 @@ def constant_rows(costs, success, actions, reference: evaluate.ReferenceOptimum,
     Args:
       costs: [K, F], J_ij.
       success: [K, F], iLQR's success flag of each solve.
-      actions: [F, 2], the held Gymnasium actions.
+      actions: [F, m], the held Gymnasium actions.
       reference: the task's reference (its ``best`` and ``naive`` score the rows).
       max_iter: the iLQR budget the costs were solved with (recorded in the rows; the evaluation's, for rows).
 
     Returns:
       {"rows": {"best constant": entry, "best constant per point": entry}, "constant_rows": summary}. An entry is
       a reference row's (cost, success, mean_cost, best_basin_rate, gap_closed, success_rate, max_iter) plus
-      "oracle" (bool) and the held actions: "action" [2] and "constant_index" j* for the best constant, "actions"
-      [K, 2] and "constant_index" [K] per point. The summary: "actions" [F, 2] and per action its "mean_cost",
+      "oracle" (bool) and the held actions: "action" [m] and "constant_index" j* for the best constant, "actions"
+      [K, m] and "constant_index" [K] per point. The summary: "actions" [F, m] and per action its "mean_cost",
       "best_basin_rate", "gap_closed", "success_rate" [F], and "max_iter".
     """
     costs, success = np.asarray(costs, float), np.asarray(success, bool)
     actions = np.asarray(actions, np.float32)
     k, f = costs.shape
-    if success.shape != costs.shape or actions.shape != (f, 2) or reference.best.shape != (k,):
+    if success.shape != costs.shape or actions.ndim != 2 or actions.shape[0] != f or reference.best.shape != (k,):
         raise ValueError(
-            f"costs [K, F] {costs.shape}, success {success.shape}, actions [F, 2] {actions.shape} and "
+            f"costs [K, F] {costs.shape}, success {success.shape}, actions [F, m] {actions.shape} and "
             f"{reference.best.shape[0]} reference points do not fit"
         )
     scores = [evaluate.score(SimpleNamespace(cost=costs[:, j], success=success[:, j]), reference) for j in range(f)]
@@ -450,9 +472,9 @@ def solve_held_actions(task, x0s, actions, config: ILQRConfig, chunk: int, param
     """TO from each of F held actions at each of K start states.
 
     Args:
-      task: a task with 2 actions.
+      task: any task.
       x0s: start states [K, n].
-      actions: [F, 2] Gymnasium actions, each held for the whole episode.
+      actions: [F, m] Gymnasium actions, each held for the whole episode.
       config: the iLQR settings (the rows': ``evaluate.default_config``).
       chunk: the largest batch of one solve (batches padded to bucket sizes, as in the search).
       params: task params (default ``task.default_params()``).
@@ -490,7 +512,7 @@ def held_constant_rows(task_id: str, reference: evaluate.ReferenceOptimum) -> di
     t0 = time.perf_counter()
     task = cacto_envs.make_task(task_id)
     config = evaluate.default_config(task)
-    constant = constant_actions(task.horizon)[:, 0]
+    constant = constant_actions(task.horizon, dim=task.control_dim)[:, 0]
     chunk = SEARCH.get(task_id, DEFAULT_SEARCH)["chunk"]
     k, f = reference.x0s.shape[0], constant.shape[0]
     result = solve_held_actions(task, reference.x0s, constant, config, chunk)
