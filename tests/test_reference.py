@@ -15,9 +15,16 @@ from cacto_algo.warm_start_families import (
     car_heading_actions,
     constant_actions,
     family_actions,
+    joint_targets,
+    manipulator_via_actions,
+    pd_tracking_controls,
     random_smooth_actions,
     two_phase_actions,
+    unit_directions,
+    via_point_paths,
 )
+
+MANIPULATOR = "CactoManipulator-v0"
 
 
 def _in_unit_box(a: np.ndarray) -> bool:
@@ -94,6 +101,133 @@ def test_family_actions_names_and_counts():
         for name, count in zip(names, counts, strict=True):
             assert families[name].shape == (4, count, task.horizon, 2), name
             assert _in_unit_box(families[name]), name
+
+
+def test_two_dimensional_families_are_unchanged():
+    """The point masses' and the car's families (their committed reference entries come from them) are what they
+    were before the families took any action dimension: the same shapes, and the same draws from the generator."""
+    grid = _grid([[3, -1], [3, 0], [4, 0], [5, 1]], [0.0, 0.5, -0.5, 3.0])
+    for task_id, shapes in (
+        ("CactoPointMass-v0", {"constant": 32, "two-phase": 12, "random smooth": 16}),
+        ("CactoSingleIntegrator-v0", {"constant": 32, "two-phase": 12, "random smooth": 16}),
+        ("CactoDubinsCar-v0", {"constant": 32, "two-phase": 24, "heading": 24, "random smooth": 16}),
+    ):
+        task = cacto_envs.make_task(task_id)
+        families = family_actions(task, task.default_params(), grid, np.random.default_rng(0), 16)
+        assert {n: a.shape for n, a in families.items()} == {n: (4, f, task.horizon, 2) for n, f in shapes.items()}
+        assert all(a.dtype == np.float32 for a in families.values())
+        # the random smooth family consumes the generator as the 2-D-only code did: coefficients, then phases
+        rng = np.random.default_rng(0)
+        c, phi = rng.normal(0.0, 0.6, size=(4, 16, 2, 4)), rng.uniform(0.0, 2 * np.pi, size=(4, 16, 2, 3))
+        t = np.arange(task.horizon) / task.horizon
+        a = c[..., :1] + np.sum(c[..., 1:, None] * np.cos(np.pi * np.arange(1, 4)[:, None] * t + phi[..., None]), -2)
+        expected = np.clip(np.moveaxis(a, -2, -1), -1.0, 1.0).astype(np.float32)
+        np.testing.assert_array_equal(families["random smooth"], expected)
+    angles = 2 * np.pi * np.arange(16) / 16
+    np.testing.assert_array_equal(unit_directions(2), np.stack([np.cos(angles), np.sin(angles)], axis=1))
+
+
+def _manipulator_grid(n: int = 3) -> tuple:
+    task = cacto_envs.make_task(MANIPULATOR)
+    params = task.default_params()
+    grid = evaluate.hard_region_grid(task, params)
+    pick = np.linspace(0, grid.points.shape[0] - 1, n).astype(int)
+    return task, params, evaluate.EvalGrid(grid.x0s[pick], grid.points[pick], grid.skipped_points)
+
+
+def test_constant_actions_in_three_dimensions():
+    a = constant_actions(20, dim=3)
+    assert a.shape == (52, 20, 3) and a.dtype == np.float32 and _in_unit_box(a)
+    assert np.array_equal(a, np.broadcast_to(a[:, :1], a.shape))
+    np.testing.assert_allclose(np.linalg.norm(a[:, 0], axis=1), [1.0] * 26 + [0.5] * 26, atol=1e-6)
+    dirs = unit_directions(3)
+    assert len({tuple(np.round(d, 6)) for d in dirs}) == 26
+    for e in np.eye(3):  # every joint alone, both signs
+        assert any(np.allclose(d, e) for d in dirs) and any(np.allclose(d, -e) for d in dirs)
+    assert unit_directions(4).shape == (80, 4)
+    with pytest.raises(ValueError, match="directions"):
+        constant_actions(20, n_directions=16, dim=3)
+
+
+def test_manipulator_two_phase_accelerates_then_brakes():
+    a = two_phase_actions(cacto_envs.make_task(MANIPULATOR), 100)
+    assert a.shape == (18, 100, 3) and a.dtype == np.float32 and _in_unit_box(a)
+    np.testing.assert_allclose(a.sum(axis=1), 0.0, atol=1e-5)  # -a for as long as +a: no net impulse
+    assert np.all(np.abs(a[:, 0, 0]) == 1.0)  # the shoulder leads
+    n_first = np.sum(np.all(a == a[:, :1], axis=2), axis=1)
+    assert set(n_first) == {25, 40, 50}
+    assert np.all(a[n_first < 50, -1] == 0.0)  # then zero (the 50% ones brake to the end)
+
+
+def test_manipulator_families_names_shapes_and_bounds():
+    task, params, grid = _manipulator_grid()
+    families = family_actions(task, params, grid, np.random.default_rng(0), 2)
+    assert list(families) == ["constant", "two-phase", "via point", "random smooth"]
+    for name, count in zip(families, [52, 18, 12, 2], strict=True):
+        assert families[name].shape == (3, count, task.horizon, 3) and families[name].dtype == np.float32, name
+        assert _in_unit_box(families[name]), name
+    via = families["via point"]
+    assert np.mean(np.abs(via) > 0.99) > 0.05  # the bound binds: the arm is slow against 200 N m
+    assert len({v.tobytes() for v in via.reshape(-1, task.horizon * 3)}) == 3 * 12  # per start, 12 distinct ones
+
+
+def test_via_point_paths_start_at_the_start_and_end_at_the_goal():
+    task, params, grid = _manipulator_grid()
+    paths = via_point_paths(task, params, grid.x0s)
+    assert paths.shape == (3, 12, task.horizon + 1, 2)
+    np.testing.assert_allclose(paths[:, :, 0], np.broadcast_to(grid.points[:, None], (3, 12, 2)), atol=1e-4)
+    np.testing.assert_allclose(paths[:, :, -1], np.broadcast_to(params.cost.goal, (3, 12, 2)), atol=1e-4)
+    base = np.asarray(params.arm.base)
+    side = np.sign(paths[:, :, task.horizon // 2, 1] - base[1])  # half way round: above, or below the base
+    assert np.all(side[:, :6] > 0) and np.all(side[:, 6:] < 0)
+    q = joint_targets(task, params, paths, grid.x0s)
+    np.testing.assert_allclose(q[:, :, 0], np.broadcast_to(grid.x0s[:, None, :3], (3, 12, 3)), atol=1e-4)
+    assert np.max(np.abs(np.diff(q, axis=2))) < 0.5  # unwrapped: no 2 pi jumps along a path
+
+
+def test_pd_tracking_reaches_its_targets_without_obstacles_in_the_way():
+    """The via-point family's tracking law on a slow path (an end-effector line by IK, 4 m in 3 s, then held):
+    the arm ends at the target, at rest, within the torque bounds (the obstacles only enter the cost, not the
+    rollout)."""
+    task, params, grid = _manipulator_grid(2)
+    t = task.horizon
+    p0 = grid.points
+    target = p0 + np.array([-2.0, 3.0])
+    s = np.clip(np.arange(t + 1) / (0.6 * t), 0.0, 1.0)[None, :, None]
+    s = s * s * (3 - 2 * s)
+    paths = (p0[:, None] + s * (target - p0)[:, None])[:, None]  # [K, 1, T + 1, 2]
+    q_ref = joint_targets(task, params, paths, grid.x0s)[:, 0]
+    us, xs = pd_tracking_controls(task, params, grid.x0s, q_ref)
+    assert us.shape == (2, t, 3) and xs.shape == (2, t + 1, task.state_dim)
+    assert np.all(np.abs(us) <= float(params.u_max[0]) + 1e-3)
+    np.testing.assert_allclose(xs[:, -1, :3], q_ref[:, -1], atol=0.02)
+    assert np.max(np.abs(xs[:, -1, 3:6])) < 0.05
+    import jax
+
+    tip = np.asarray(jax.vmap(lambda x: task.position(x, params))(xs[:, -1]))
+    np.testing.assert_allclose(tip, target, atol=0.2)
+    with pytest.raises(ValueError, match="q_ref must have shape"):
+        pd_tracking_controls(task, params, grid.x0s, q_ref[:, :-1])
+    # the family itself: the same law on the via-point paths, as actions in [-1, 1]
+    assert _in_unit_box(manipulator_via_actions(task, params, grid.x0s))
+
+
+def test_rows_a_task_lacks_raise():
+    task, params, grid = _manipulator_grid()
+    assert evaluate.fixed_rows(task) == ("naive",)
+    assert evaluate.task_rows(task) == ("naive", *evaluate.CONSTANT_ROWS)
+    assert evaluate.fixed_rows(cacto_envs.make_task("CactoDubinsCar-v0")) == evaluate.FIXED_ROWS
+    fixed = evaluate.reference_actions(task, grid.points)
+    assert list(fixed) == ["naive"] and fixed["naive"].shape == (3, task.horizon, 3) and not np.any(fixed["naive"])
+    for row in ("constant push", "side push"):
+        with pytest.raises(ValueError, match="has no reference row"):
+            evaluate.reference_warm_starts(task, grid, params, rows=(row,))
+        with pytest.raises(ValueError, match="has no reference row"):
+            evaluate.reference_actions(task, grid.points, rows=("naive", row))
+    with pytest.raises(ValueError, match="unknown reference rows"):
+        evaluate.reference_warm_starts(task, grid, params, rows=("sideways push",))
+    naive = evaluate.reference_warm_starts(task, grid, params, rows=("naive",))
+    assert list(naive) == ["naive"] and naive["naive"].shape == (3, task.horizon, 3)
 
 
 def _result(cost, us, success) -> evaluate.WarmStartResult:
@@ -273,7 +407,7 @@ def _shifted(grid: evaluate.EvalGrid, shift: float) -> evaluate.EvalGrid:
 
 
 #: the tasks whose committed reference optimum holds the constant rows
-CONSTANT_ROW_TASKS = ("CactoPointMass-v0", "CactoSingleIntegrator-v0", "CactoDubinsCar-v0")
+CONSTANT_ROW_TASKS = ("CactoPointMass-v0", "CactoSingleIntegrator-v0", "CactoDubinsCar-v0", MANIPULATOR)
 
 
 @pytest.mark.parametrize("task_id", CONSTANT_ROW_TASKS)
@@ -284,8 +418,9 @@ def test_committed_constant_rows_are_consistent(task_id):
     budget = entry["config"]["rows_max_iter"]
     assert one["max_iter"] == per["max_iter"] == held["max_iter"] == budget == rows["naive"]["max_iter"]
     assert not one["oracle"] and per["oracle"]
-    assert len(held["actions"]) == len(held["mean_cost"]) == 32
-    np.testing.assert_allclose(held["actions"], constant_actions(1)[:, 0], atol=1e-7)
+    m = cacto_envs.make_task(task_id).control_dim
+    assert len(held["actions"]) == len(held["mean_cost"]) == {2: 32, 3: 52}[m]
+    np.testing.assert_allclose(held["actions"], constant_actions(1, dim=m)[:, 0], atol=1e-7)
     # the best constant: the action of the lowest mean; the per-point oracle: pointwise at most any constant
     assert one["mean_cost"] == pytest.approx(min(held["mean_cost"]), abs=1e-9)
     assert held["actions"][one["constant_index"]] == one["action"]
@@ -295,17 +430,19 @@ def test_committed_constant_rows_are_consistent(task_id):
     # iLQR's batch-to-batch differences (reference.held_constant_rows), far inside R's basin tolerance
     assert np.all(best <= per_cost + np.maximum(1e-3 * np.abs(best), 0.01))
     margin = reference.IMPROVE_RTOL * np.maximum(1.0, np.abs(best))
-    assert held["beats_best"] == int(np.sum(per_cost < best - margin))
+    # (solved again by --rows-only: it counts the points below the best; the search's own constant family, the
+    # manipulator's: the best was offered those very solves, so none is below it)
+    assert held.get("beats_best", 0) == int(np.sum(per_cost < best - margin))
     assert [held["actions"][j] for j in per["constant_index"]] == per["actions"]
     assert per["best_basin_rate"] >= one["best_basin_rate"] and per["gap_closed"] >= one["gap_closed"]
     ref = evaluate.load_reference(task_id)
     scores = evaluate.reference_scores(cacto_envs.make_task(task_id), ref)
-    assert tuple(scores) == evaluate.REFERENCE_ROWS
+    assert tuple(scores) == evaluate.task_rows(cacto_envs.make_task(task_id))
     assert scores["best constant"].mean_cost == pytest.approx(one["mean_cost"])
     if entry["config"]["search_max_iter"] == budget:
-        # (the car) the search solved the constants at the rows' budget already: its score of each held action
-        # agrees with the rows' solves up to float32 iLQR's batch-to-batch differences (a few points of 112 ending
-        # elsewhere: up to 0.5 in the mean), and it picks the same best constant
+        # (the car, the manipulator) the search solved the constants at the rows' budget already: its score of each
+        # held action agrees with the rows' solves up to float32 iLQR's batch-to-batch differences (a few points of
+        # 112 ending elsewhere: up to 0.5 in the mean), and it picks the same best constant
         searched = {tuple(c["action"]): c["mean_cost"] for c in entry["constant_actions"]}
         means = [searched[tuple(round(v, 4) + 0.0 for v in action)] for action in held["actions"]]
         np.testing.assert_allclose(held["mean_cost"], means, atol=1.0)
@@ -330,3 +467,36 @@ def test_search_task_of_a_tiny_grid_records_the_constant_rows(monkeypatch):
     one, per = np.asarray(rows["best constant"]["cost"]), np.asarray(rows["best constant per point"]["cost"])
     assert np.all(per <= one) and np.all(np.asarray(entry["best"]) <= per)  # offered to the best as well
     assert rows["best constant"]["mean_cost"] == pytest.approx(min(held["mean_cost"]))
+
+
+def test_committed_manipulator_entry_is_consistent():
+    """The manipulator's committed reference optimum: every feasible grid point has a finite best at most its naive
+    cost, its rows are the ones it can have (naive and the constant rows: no pushes in 3-D) and all are scored, and
+    the evaluation set of the training loop scores R and G against it on the Hard Region grid."""
+    from cacto_algo import training
+
+    task = cacto_envs.make_task(MANIPULATOR)
+    entry = json.loads(evaluate.reference_path().read_text())["tasks"][MANIPULATOR]
+    ref = evaluate.load_reference(MANIPULATOR)  # the stored grid is the current one (else: stale)
+    assert ref is not None and tuple(ref.rows) == evaluate.task_rows(task) == ("naive", *evaluate.CONSTANT_ROWS)
+    k = ref.points.shape[0]
+    assert k + entry["skipped"] == 16 * 11 and np.all(np.isfinite(ref.best))
+    assert np.all(ref.best <= ref.naive + reference.IMPROVE_RTOL * np.maximum(1.0, np.abs(ref.naive)))
+    assert set(entry["best_family"]) <= {"naive", "constant", "two-phase", "via point", "random smooth", "neighbours"}
+    assert list(entry["family_scores"]) == ["constant", "two-phase", "via point", "random smooth"]
+    for name, row in entry["rows"].items():
+        assert len(row["cost"]) == k and row["max_iter"] == entry["config"]["rows_max_iter"], name
+        for field in ("mean_cost", "best_basin_rate", "gap_closed", "success_rate"):
+            assert np.isfinite(row[field]), (name, field)
+    assert entry["rows"]["naive"]["gap_closed"] == 0.0
+    assert 0 <= entry["search_capped"] <= entry["problems_total"]
+    assert {n: a.shape for n, a in ref.held_actions.items()} == {n: (k, 3) for n in evaluate.CONSTANT_ROWS}
+    grid = evaluate.hard_region_grid(task)
+    rows = evaluate.reference_warm_starts(task, grid, reference=ref)
+    assert tuple(rows) == evaluate.task_rows(task)
+    assert all(us.shape == (k, task.horizon, 3) for us in rows.values())
+    evalset = training.evaluation_set(task, task.default_params())
+    assert evalset.kind == "hard region grid" and evalset.reference is not None
+    assert tuple(evalset.rows) == evaluate.task_rows(task)
+    assert np.isfinite(evalset.rows["best constant"].best_basin_rate)
+    assert np.isfinite(evalset.rows["best constant"].gap_closed)
