@@ -176,7 +176,8 @@ def _residual(arm: PlanarArm, q, qd, tau, qdd) -> jax.Array:
     """M(q) qdd + C(q, qd) qd + damping o qd - tau [n], zero at the forward dynamics' qdd."""
     n = q.shape[0]
     mass, bias = _mass_entries(arm, q), _bias_entries(arm, q, qd)
-    return jnp.stack([sum(mass[i][j] * qdd[j] for j in range(n)) + bias[i] + arm.damping[i] * qd[i] - tau[i] for i in range(n)])
+    rows = [sum(mass[i][j] * qdd[j] for j in range(n)) + bias[i] + arm.damping[i] * qd[i] - tau[i] for i in range(n)]
+    return jnp.stack(rows)
 
 
 @jax.custom_jvp
@@ -202,8 +203,10 @@ def _accelerations_jvp(primals, tangents):
     bias = _bias_entries(arm, q, qd)
     qdd = jnp.stack(small_linalg.cholesky_solve(ell, [tau[i] - bias[i] - arm.damping[i] * qd[i] for i in range(n)]))
     # the residual's tangent at fixed qdd, over the inputs whose tangent is not a symbolic zero
-    live = [not all(isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(tan, is_leaf=_is_zero))
-            for tan in tangents]
+    live = [
+        not all(isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(tan, is_leaf=_is_zero))
+        for tan in tangents
+    ]
     if not any(live):
         return qdd, jnp.zeros_like(qdd)
     fixed = [p for p, keep in zip(primals, live) if not keep]
@@ -214,9 +217,11 @@ def _accelerations_jvp(primals, tangents):
         return _residual(*full, qdd)  # qdd is held fixed here, yet stays differentiable for higher orders
 
     live_primals = tuple(p for p, keep in zip(primals, live) if keep)
+    instantiate = lambda t, p: jnp.zeros_like(p) if isinstance(t, SymbolicZero) else t  # noqa: E731
     live_tangents = tuple(
-        jax.tree_util.tree_map(lambda t, p: jnp.zeros_like(p) if isinstance(t, SymbolicZero) else t, tan, p, is_leaf=_is_zero)
-        for tan, p, keep in zip(tangents, primals, live) if keep
+        jax.tree_util.tree_map(instantiate, tan, p, is_leaf=_is_zero)
+        for tan, p, keep in zip(tangents, primals, live)
+        if keep
     )
     _, dr = jax.jvp(residual, live_primals, live_tangents)
     return qdd, -jnp.stack(small_linalg.cholesky_solve(ell, [dr[i] for i in range(n)]))
