@@ -89,7 +89,7 @@ def bench_ipopt(task, x0s: np.ndarray, hard_bounds: bool = False) -> dict:
     from cacto_algo.trajopt.ipopt import ipopt_problem, solve_ipopt
 
     ipopt_problem(task, hard_bounds=hard_bounds)  # build (and memoise) the NLP outside the timing
-    times, costs, success, us_all, iters = [], [], [], [], []
+    times, costs, success, us_all, iters, statuses = [], [], [], [], [], []
     load = os.getloadavg()[0]
     for x0 in np.asarray(x0s, np.float64):
         start = time.perf_counter()
@@ -99,6 +99,7 @@ def bench_ipopt(task, x0s: np.ndarray, hard_bounds: bool = False) -> dict:
         success.append(sol.success)
         us_all.append(sol.us)
         iters.append(sol.iterations)
+        statuses.append(sol.status)
     costs64 = _costs64(task, x0s, np.stack(us_all))
     return {
         "problems": len(times),
@@ -108,6 +109,11 @@ def bench_ipopt(task, x0s: np.ndarray, hard_bounds: bool = False) -> dict:
         "mean_iterations": float(np.mean(iters)),
         "mean_cost": float(np.mean(costs64)),
         "costs": [float(c) for c in costs64],
+        # per problem: IPOPT's status ("Solved_To_Acceptable_Level" also counts as success; a runaway solve can end
+        # there, see docs/trajopt.md), its iterations and seconds
+        "statuses": statuses,
+        "iterations": [int(i) for i in iters],
+        "seconds": [float(t) for t in times],
         "load_average_1min": load,
     }
 
