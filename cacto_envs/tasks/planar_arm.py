@@ -141,43 +141,54 @@ def _angle_differences(q: jax.Array) -> tuple[list[list], list[list]]:
     return cos_d, sin_d
 
 
-def _mass_entries(arm: PlanarArm, q: jax.Array) -> list[list]:
-    """M(q) as nested lists of scalars: M_ij = sum_{k>=i} sum_{l>=j} (M_phi)_kl + armature_i [i = j]."""
-    n = q.shape[0]
-    h = _coupling(arm)
-    cos_d, _ = _angle_differences(q)
+def _mass_entries(arm: PlanarArm, h: jax.Array, cos_d: list[list]) -> list[list]:
+    """M(q) as nested lists of scalars, from H (:func:`_coupling`) and cos(phi_j - phi_k):
+    M_ij = sum_{k>=i} sum_{l>=j} (M_phi)_kl + armature_i [i = j]."""
+    n = len(cos_d)
     m_phi = [[h[j, k] * cos_d[j][k] + (arm.inertias[j] if j == k else 0.0) for k in range(n)] for j in range(n)]
     rows = [_suffix_sums(r) for r in m_phi]  # rows[k][j] = sum_{l>=j} (M_phi)_kl
     cols = [_suffix_sums([rows[k][j] for k in range(n)]) for j in range(n)]  # cols[j][i] = sum_{k>=i} rows[k][j]
     return [[cols[j][i] + (arm.armature[i] if i == j else 0.0) for j in range(n)] for i in range(n)]
 
 
-def _bias_entries(arm: PlanarArm, q: jax.Array, qd: jax.Array) -> list:
-    """C(q, qd) qd as a list of scalars: S^T h_phi, h_phi_j = sum_{k != j} H_jk sin(phi_j - phi_k) phid_k^2."""
-    n = q.shape[0]
-    h = _coupling(arm)
-    _, sin_d = _angle_differences(q)
+def _bias_entries(h: jax.Array, sin_d: list[list], qd: jax.Array) -> list:
+    """C(q, qd) qd as a list of scalars, from H and sin(phi_j - phi_k): S^T h_phi,
+    h_phi_j = sum_{k != j} H_jk sin(phi_j - phi_k) phid_k^2."""
+    n = len(sin_d)
     phid = _prefix_sums([qd[i] for i in range(n)])
     h_phi = [sum(h[j, k] * sin_d[j][k] * phid[k] ** 2 for k in range(n) if k != j) for j in range(n)]
-    return _suffix_sums([jnp.zeros((), q.dtype) + v for v in h_phi])
+    return _suffix_sums([jnp.zeros((), qd.dtype) + v for v in h_phi])
 
 
 def mass_matrix(arm: PlanarArm, q: jax.Array) -> jax.Array:
     """M(q) [n, n], the joint-space mass matrix (armature included), symmetric positive definite."""
-    return jnp.stack([jnp.stack(row) for row in _mass_entries(arm, q)])
+    cos_d, _ = _angle_differences(q)
+    return jnp.stack([jnp.stack(row) for row in _mass_entries(arm, _coupling(arm), cos_d)])
 
 
 def bias_torques(arm: PlanarArm, q: jax.Array, qd: jax.Array) -> jax.Array:
     """C(q, qd) qd [n], the Coriolis and centrifugal torques (what MuJoCo calls qfrc_bias without gravity)."""
-    return jnp.stack(_bias_entries(arm, q, qd))
+    _, sin_d = _angle_differences(q)
+    return jnp.stack(_bias_entries(_coupling(arm), sin_d, qd))
 
 
 def _residual(arm: PlanarArm, q, qd, tau, qdd) -> jax.Array:
     """M(q) qdd + C(q, qd) qd + damping o qd - tau [n], zero at the forward dynamics' qdd."""
     n = q.shape[0]
-    mass, bias = _mass_entries(arm, q), _bias_entries(arm, q, qd)
+    h, (cos_d, sin_d) = _coupling(arm), _angle_differences(q)
+    mass, bias = _mass_entries(arm, h, cos_d), _bias_entries(h, sin_d, qd)
     rows = [sum(mass[i][j] * qdd[j] for j in range(n)) + bias[i] + arm.damping[i] * qd[i] - tau[i] for i in range(n)]
     return jnp.stack(rows)
+
+
+def _solve(arm: PlanarArm, q, qd, tau) -> tuple[jax.Array, list[list]]:
+    """The forward dynamics: qdd [n] and the Cholesky factor of M(q) that solved for it."""
+    n = q.shape[0]
+    h, (cos_d, sin_d) = _coupling(arm), _angle_differences(q)
+    ell = small_linalg.cholesky_lower(_mass_entries(arm, h, cos_d))
+    bias = _bias_entries(h, sin_d, qd)
+    rhs = [tau[i] - bias[i] - arm.damping[i] * qd[i] for i in range(n)]
+    return jnp.stack(small_linalg.cholesky_solve(ell, rhs)), ell
 
 
 @jax.custom_jvp
@@ -190,23 +201,17 @@ def joint_accelerations(arm: PlanarArm, q: jax.Array, qd: jax.Array, tau: jax.Ar
     Cholesky factor instead of differentiating through the factorization (tangents that are symbolic zeros,
     e.g. of the arm's parameters under a state Jacobian, are skipped).
     """
-    n = q.shape[0]
-    bias = _bias_entries(arm, q, qd)
-    rhs = [tau[i] - bias[i] - arm.damping[i] * qd[i] for i in range(n)]
-    return jnp.stack(small_linalg.cholesky_solve(small_linalg.cholesky_lower(_mass_entries(arm, q)), rhs))
+    return _solve(arm, q, qd, tau)[0]
+
+
+def _is_zero(t) -> bool:
+    return isinstance(t, SymbolicZero)
 
 
 def _accelerations_jvp(primals, tangents):
-    arm, q, qd, tau = primals
-    n = q.shape[0]
-    ell = small_linalg.cholesky_lower(_mass_entries(arm, q))
-    bias = _bias_entries(arm, q, qd)
-    qdd = jnp.stack(small_linalg.cholesky_solve(ell, [tau[i] - bias[i] - arm.damping[i] * qd[i] for i in range(n)]))
+    qdd, ell = _solve(*primals)
     # the residual's tangent at fixed qdd, over the inputs whose tangent is not a symbolic zero
-    live = [
-        not all(isinstance(t, SymbolicZero) for t in jax.tree_util.tree_leaves(tan, is_leaf=_is_zero))
-        for tan in tangents
-    ]
+    live = [not all(map(_is_zero, jax.tree_util.tree_leaves(tan, is_leaf=_is_zero))) for tan in tangents]
     if not any(live):
         return qdd, jnp.zeros_like(qdd)
     fixed = [p for p, keep in zip(primals, live) if not keep]
@@ -217,18 +222,14 @@ def _accelerations_jvp(primals, tangents):
         return _residual(*full, qdd)  # qdd is held fixed here, yet stays differentiable for higher orders
 
     live_primals = tuple(p for p, keep in zip(primals, live) if keep)
-    instantiate = lambda t, p: jnp.zeros_like(p) if isinstance(t, SymbolicZero) else t  # noqa: E731
+    instantiate = lambda t, p: jnp.zeros_like(p) if _is_zero(t) else t  # noqa: E731
     live_tangents = tuple(
         jax.tree_util.tree_map(instantiate, tan, p, is_leaf=_is_zero)
         for tan, p, keep in zip(tangents, primals, live)
         if keep
     )
     _, dr = jax.jvp(residual, live_primals, live_tangents)
-    return qdd, -jnp.stack(small_linalg.cholesky_solve(ell, [dr[i] for i in range(n)]))
-
-
-def _is_zero(t) -> bool:
-    return isinstance(t, SymbolicZero)
+    return qdd, -jnp.stack(small_linalg.cholesky_solve(ell, [dr[i] for i in range(qdd.shape[0])]))
 
 
 joint_accelerations.defjvp(_accelerations_jvp, symbolic_zeros=True)
