@@ -106,16 +106,18 @@ class Cell:
 
 
 def cells_of(suite: suites.Suite, seeds: int | None = None) -> list[Cell]:
-    """The suite's cells, seeds outermost (so a partial run covers every algorithm); one cell per reference row."""
+    """The suite's cells, seeds outermost (so a partial run covers every algorithm); one cell per reference row that
+    the task has (``cacto_algo.evaluate.task_rows``)."""
     import cacto_envs
+    from cacto_algo import evaluate
 
     seeds = suite.seeds if seeds is None else seeds
     out = []
     for seed in range(seeds):
         for task_id in suite.tasks:
-            navigation = bool(getattr(cacto_envs.make_task(task_id), "navigation", False))
+            rows = evaluate.task_rows(cacto_envs.make_task(task_id))  # e.g. the manipulator has no pushes
             for algo in suite.algorithms:
-                if algo in REFERENCE_ALGOS and (seed > 0 or (algo != "naive" and not navigation)):
+                if algo in REFERENCE_ALGOS and (seed > 0 or algo not in rows):
                     continue
                 over = suite.overrides.get(algo, {})
                 out.append(Cell(suite.name, task_id, algo, seed, suite.budget(algo), over))
