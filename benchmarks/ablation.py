@@ -78,6 +78,18 @@ VARIANTS: dict[str, dict] = {
         "start_sampling": "uniform",
         "std_critic": False,
     },
+    # rest-bb-uniform, each start state also solved from 8 random-prefix warm starts (the best kept): on the car's
+    # grid, best-of-8 from the naive base alone reaches R 0.67 / G 0.975 (docs/algorithm.md)
+    "rest-bb-uniform-explore": {
+        "batch_size": 512,
+        "td_n": 1_000_000,
+        "to_keep_capped": True,
+        "start_rest_fraction": 0.5,
+        "buffer_size": 2**19,
+        "start_sampling": "uniform",
+        "std_critic": False,
+        "to_explore": 8,
+    },
     "rest-bb-slow-actor": {
         "batch_size": 512,
         "td_n": 1_000_000,

@@ -187,6 +187,10 @@ class PhaseConfig:
       updates_schedule: K per iteration (CACTO-SL's increasing number of updates); the last entry repeats.
       to_budget: the iLQR budget of the TO phases (``ILQRConfig.for_task``): "calibrated" (the naive p99 in the
         first iteration, the actor p50 after) or "naive" (the p99 throughout).
+      to_max_iter: the iLQR budgets (naive, actor) of the TO phases, used as ``to_budget`` says; None: the task's
+        calibrated row (``trajopt_defaults``). A task missing from that table is calibrated when training starts
+        (``training.calibrated_config``: ``trajopt.calibration.calibrate`` on 256 start states, cap 1000) and the
+        budgets it finds are written here, so the run's config.json records them.
       to_compaction: let iLQR compact the batch as problems stop, in the TO phases and the evaluation (speed only;
         why this default: docs/algorithm.md).
       to_warm_start_fallback: in the actor-warm-started phases, the naive warm start replaces the actor's
@@ -216,6 +220,7 @@ class PhaseConfig:
     reduced_fraction: float = 0.25
     updates_schedule: tuple[int, ...] = (1000, 4000, 7000, 10000, 13000, 15000)
     to_budget: str = "calibrated"
+    to_max_iter: tuple[int, int] | None = None
     to_compaction: bool = False
     to_warm_start_fallback: bool = False
     to_explore: int = 0
@@ -241,6 +246,13 @@ class PhaseConfig:
             raise ValueError(f"start_rest_fraction must be in [0, 1], got {rest!r}")
         if not isinstance(self.to_explore, int) or isinstance(self.to_explore, bool) or self.to_explore < 0:
             raise ValueError(f"to_explore must be a non-negative int, got {self.to_explore!r}")
+        if self.to_max_iter is not None:
+            budgets = tuple(self.to_max_iter)
+            if len(budgets) != 2 or any(isinstance(b, bool) or not isinstance(b, int) or b < 1 for b in budgets):
+                raise ValueError(
+                    f"to_max_iter must be None or two positive ints (naive, actor), got {self.to_max_iter!r}"
+                )
+            object.__setattr__(self, "to_max_iter", budgets)
         schedule = tuple(int(k) for k in self.updates_schedule)
         if not schedule or min(schedule) < 1:
             raise ValueError(f"updates_schedule must be a non-empty tuple of positive ints, got {schedule}")

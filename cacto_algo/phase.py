@@ -234,12 +234,63 @@ def start_states(
 
 def ilqr_config(task: Task, config: CactoConfig, warm: str) -> ILQRConfig:
     """The iLQR settings of a TO phase whose warm start is ``warm`` ("naive" or "actor"): the calibrated budget of
-    that warm start (``config.to_budget == "calibrated"``) or the naive one; with ``config.to_keep_capped`` a
+    that warm start (``config.to_budget == "calibrated"``) or the naive one, from ``config.to_max_iter`` when it is
+    set, else from the task's row of ``trajopt_defaults``; with ``config.to_keep_capped`` a
     solve that hits the cap still succeeds (``require_convergence=False``)."""
     budget = warm if config.to_budget == "calibrated" else "naive"
-    return ILQRConfig.for_task(
-        task.id, warm_start=budget, compact=config.to_compaction, require_convergence=not config.to_keep_capped
-    )
+    fields = {"compact": config.to_compaction, "require_convergence": not config.to_keep_capped}
+    if config.to_max_iter is not None:
+        fields["max_iter"] = config.to_max_iter[0 if budget == "naive" else 1]
+    return ILQRConfig.for_task(task.id, warm_start=budget, **fields)
 
 
-__all__ = ["Phase", "Rollout", "LogVariance", "to_phase", "start_states", "warm_starts", "solve", "ilqr_config"]
+#: The calibration of a task without a row in ``trajopt_defaults`` (``calibrated_config``).
+CALIBRATION_STARTS = 256
+CALIBRATION_CAP = 1000
+
+
+def calibrated_config(task: Task, params: Params, config: CactoConfig, saved: CactoConfig | None = None, log=None):
+    """``config`` with the iLQR budgets of a task that has no calibrated row (``trajopt_defaults``).
+
+    A built-in task (its id in the table), or a config that names its budgets (``to_max_iter``), is returned as it
+    is. Otherwise the budgets are those of ``saved`` (the run's own config.json, when it resumes and recorded
+    them), else measured here: ``trajopt.calibration.calibrate(task, params, 256 start states, cap 1000)``, the
+    naive budget its p99 and the actor budget its p50 (CACTO-BIC section IV-A, as for the table's rows). Why: a
+    task without a row would otherwise solve every phase with ``ILQRConfig``'s default cap, which on a copy of the
+    point mass is 200 iterations where its row's actor budget is 42 (docs/algorithm.md, "Defaults for a task
+    without a row").
+
+    Args:
+      task, params: the task and its params.
+      config: the run's configuration.
+      saved: the configuration the run was started with (resume), or None.
+      log: called with one line when a calibration runs (None: silent).
+    """
+    from cacto_algo import trajopt_defaults
+    from cacto_algo.trajopt.calibration import calibrate
+
+    if config.to_max_iter is not None or task.id in trajopt_defaults.ILQR_ITERATION_BUDGETS:
+        return config
+    if saved is not None and saved.to_max_iter is not None:
+        return config.replace(to_max_iter=saved.to_max_iter)
+    cal = calibrate(task, params, n_starts=CALIBRATION_STARTS, cap=CALIBRATION_CAP)
+    budgets = (cal.budget.naive, cal.budget.actor)
+    if log is not None:
+        log(
+            f"{task.id}: no calibrated iLQR budget; calibrated on {CALIBRATION_STARTS} start states in "
+            f"{cal.seconds:.1f} s: naive {budgets[0]}, actor {budgets[1]} iterations"
+        )
+    return config.replace(to_max_iter=budgets)
+
+
+__all__ = [
+    "Phase",
+    "Rollout",
+    "LogVariance",
+    "to_phase",
+    "start_states",
+    "warm_starts",
+    "solve",
+    "ilqr_config",
+    "calibrated_config",
+]

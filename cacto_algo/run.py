@@ -191,6 +191,17 @@ def open_run(
     return rd
 
 
+def saved_config(run_dir: str | os.PathLike | None, resume: bool) -> CactoConfig | None:
+    """The configuration a run that resumes was started with (its config.json); None for a new run, a run without
+    a directory, or a directory that holds no run."""
+    if not resume or run_dir is None:
+        return None
+    rd = RunDir(run_dir)
+    if not rd.holds_run():
+        return None
+    return CactoConfig.from_dict(rd.read_header()["config"])
+
+
 #: The CactoConfig fields a resumed run may change: the run section's (``config.RunConfig``). The budgets
 #: (total_updates, max_minutes) say how long the run goes on; eval_every and keep_checkpoints say what is recorded
 #: along the way; none of them changes what an iteration computes.

@@ -30,6 +30,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -233,6 +234,8 @@ def train(
     params = task.default_params() if params is None else params
     config = CactoConfig.for_task(task.id, task=task) if config is None else config
     seed = run.check_seed(seed)
+    log = (lambda line: print(line, file=sys.stderr)) if progress else None  # noqa: E731
+    config = phase.calibrated_config(task, params, config, run.saved_config(run_dir, resume), log)
     rd = run.open_run(run_dir, task.id, seed, config, resume)
     state = init_state(task, params, config, seed)
     prog = checkpoint.Progress()

@@ -268,3 +268,74 @@ def test_keep_best_off_writes_no_best_policy(tmp_path):
     assert "validation_cost" not in r.metrics[-1]
     obs = jnp.zeros((1, cacto_envs.make_task("CactoToy1D-v0").observation_dim))
     assert np.array_equal(np.asarray(r.policy("best")(obs)), np.asarray(r.policy()(obs)))
+
+
+# ---- the iLQR budgets of a task without a calibrated row ------------------------------------------------------
+
+
+def _toy_copy():
+    """A third party's copy of the 1-D toy: the same task under an id that has no row in trajopt_defaults."""
+    return dataclasses.replace(cacto_envs.make_task("CactoToy1D-v0"), id="UncalibratedToyCopy-v0")
+
+
+def test_to_max_iter_sets_the_phase_budgets_and_checks_its_values():
+    task = cacto_envs.make_task("CactoPointMass-v0")
+    base = CactoConfig.for_task("CactoPointMass-v0")
+    table = {w: phase.ilqr_config(task, base, w).max_iter for w in ("naive", "actor")}
+    assert table == {"naive": 177, "actor": 42}  # trajopt_defaults' row
+    config = base.replace(to_max_iter=[90, 11])
+    assert config.to_max_iter == (90, 11)
+    assert phase.ilqr_config(task, config, "naive").max_iter == 90
+    assert phase.ilqr_config(task, config, "actor").max_iter == 11
+    assert phase.ilqr_config(task, config.replace(to_budget="naive"), "actor").max_iter == 90
+    assert CactoConfig.from_dict(config.to_dict()) == config  # through config.json
+    for bad in ((0, 5), (5,), (5, 2.5), (True, 3), "ab"):
+        with pytest.raises(ValueError, match="to_max_iter"):
+            base.replace(to_max_iter=bad)
+
+
+def test_a_task_without_a_row_is_calibrated_once_and_a_resumed_run_keeps_its_budgets(monkeypatch):
+    from cacto_algo.trajopt import calibration
+
+    builtin = cacto_envs.make_task("CactoToy1D-v0")
+    config = CactoConfig.for_task(builtin.id)
+    assert phase.calibrated_config(builtin, builtin.default_params(), config) is config  # has a row
+    copy = _toy_copy()
+    params = copy.default_params()
+    lines = []
+    got = phase.calibrated_config(copy, params, config, log=lines.append)
+    cal = calibration.calibrate(copy, params, n_starts=phase.CALIBRATION_STARTS, cap=phase.CALIBRATION_CAP)
+    assert got.to_max_iter == (cal.budget.naive, cal.budget.actor)
+    # the budgets are the percentiles of the iterations to converge (unconverged counted as the cap)
+    assert cal.budget.naive == int(np.ceil(np.percentile(cal.iterations, 99)))
+    assert cal.budget.actor == int(np.ceil(np.percentile(cal.iterations, 50)))
+    assert 1 <= got.to_max_iter[1] <= got.to_max_iter[0] < phase.CALIBRATION_CAP
+    assert len(lines) == 1 and "UncalibratedToyCopy-v0" in lines[0]
+    assert got.replace(to_max_iter=None) == config  # nothing else changes
+
+    def no_calibration(*args, **kwargs):
+        raise AssertionError("calibrated again")
+
+    monkeypatch.setattr(calibration, "calibrate", no_calibration)
+    assert phase.calibrated_config(copy, params, config, saved=got).to_max_iter == got.to_max_iter  # resume
+    named = config.replace(to_max_iter=(7, 3))
+    assert phase.calibrated_config(copy, params, named) is named  # the user's budgets stand
+
+
+@pytest.mark.slow
+def test_a_run_of_a_task_without_a_row_records_its_calibrated_budgets_and_resumes_with_them(tmp_path, monkeypatch):
+    from cacto_algo import run
+    from cacto_algo.trajopt import calibration
+
+    copy = _toy_copy()
+    first = training.train(copy, TINY.replace(total_updates=20), seed=0, run_dir=tmp_path / "r", progress=False)
+    saved = run.saved_config(tmp_path / "r", resume=True)
+    assert saved.to_max_iter is not None and first.config.to_max_iter == saved.to_max_iter
+    assert first.metrics[0]["to_max_iter"] == saved.to_max_iter[0]  # the first phase: the naive budget
+
+    def no_calibration(*args, **kwargs):
+        raise AssertionError("calibrated again")
+
+    monkeypatch.setattr(calibration, "calibrate", no_calibration)
+    resumed = training.train(copy, TINY, seed=0, run_dir=tmp_path / "r", resume=True, progress=False)
+    assert resumed.config.to_max_iter == saved.to_max_iter and resumed.progress.updates > 20

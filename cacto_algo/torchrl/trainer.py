@@ -34,6 +34,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import os
+import sys
 import time
 from pathlib import Path
 
@@ -43,7 +44,9 @@ from tensordict import TensorDict
 from torchrl.data import LazyTensorStorage, ReplayBuffer
 from torchrl.objectives import SoftUpdate
 
+import cacto_envs
 from cacto_algo import checkpoint, networks, run, training
+from cacto_algo import phase as to_phase
 from cacto_algo.config import CactoConfig
 from cacto_algo.torchrl import checkpoints
 from cacto_algo.torchrl.collector import TrajOptCollector
@@ -247,6 +250,9 @@ def train(
     """
     config = CactoConfig.for_task(task_id) if config is None else config
     seed = run.check_seed(seed)
+    log = (lambda line: print(line, file=sys.stderr)) if progress else None  # noqa: E731
+    bare = cacto_envs.make_task(task_id)
+    config = to_phase.calibrated_config(bare, bare.default_params(), config, run.saved_config(run_dir, resume), log)
     rd = run.open_run(run_dir, task_id, seed, config, resume)
     c = build(task_id, config, seed)
     task, params = c.torch_task.task, c.torch_task.params
