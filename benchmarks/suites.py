@@ -103,16 +103,24 @@ _TINY_CACTO = {
 _ALL_RL = ("brax-ppo", "brax-sac", "sb3-ppo", "sb3-sac", "torchrl-ppo", "torchrl-sac")
 
 
-def _paper_suite(name: str, task_id: str, algorithms: tuple[str, ...], minutes: float, figure: str) -> Suite:
+def _paper_suite(
+    name: str, task_id: str, algorithms: tuple[str, ...], minutes: float, figure: str, seeds: int = 5
+) -> Suite:
     """A suite of the papers' protocol on one task: every algorithm trained ``minutes`` on one CPU core of its own,
-    8 checkpoints, 5 seeds; ``figure``: what it reproduces (the start of its description)."""
+    8 checkpoints, ``seeds`` seeds; ``figure``: what it reproduces (the start of its description)."""
     return Suite(
         name=name,
         tasks=(task_id,),
         algorithms=algorithms,
         budgets={"*": CellBudget(minutes=minutes, checkpoints=8, cores=1)},
+        seeds=seeds,
         description=f"{figure}, {minutes:g} minutes of training each on one CPU core of its own",
     )
+
+
+#: the harder systems' comparison (issue 30): the CACTO configurations of the papers' figures and the PPO / SAC
+#: peers that Fig. 6 names, 3 seeds; every cell is resumable (``benchmarks.run``: a stopped cell continues)
+_HARD_ALGOS = ("cacto-bic", "cacto-sl", "brax-ppo", "sb3-ppo", "sb3-sac")
 
 
 SUITES: dict[str, Suite] = {
@@ -125,6 +133,24 @@ SUITES: dict[str, Suite] = {
             5.0,
             "CACTO-BIC Fig. 6 / CACTO-SL Fig. 10: every method as the warm-start provider of TO on the point mass's "
             "Hard Region grid",
+        ),
+        _paper_suite(
+            "car-paper",
+            "CactoDubinsCar-v0",
+            (*_HARD_ALGOS, *REFERENCE_ALGOS),
+            60.0,
+            "CACTO-BIC Fig. 4 on the Dubins car: every method as the warm-start provider of TO on the car's Hard "
+            "Region grid",
+            seeds=3,
+        ),
+        _paper_suite(
+            "manipulator-paper",
+            "CactoManipulator-v0",
+            (*_HARD_ALGOS, *REFERENCE_ALGOS),
+            120.0,
+            "CACTO-BIC Figs. 4 and 6 on the manipulator: every method as the warm-start provider of TO on the "
+            "end-effector Hard Region grid",
+            seeds=3,
         ),
         _paper_suite(
             "reacher-standalone",
