@@ -14,7 +14,7 @@ from gymnasium.utils.env_checker import check_env
 
 import cacto_envs
 from cacto_envs import mujoco_render
-from cacto_envs.tasks.aliengo import hierarchy, trot_plan
+from cacto_envs.tasks.aliengo import hierarchy, model_tracker, trot_plan
 
 TASK = cacto_envs.make_task(hierarchy.PLANNER_ID)
 PARAMS = TASK.default_params()
@@ -121,7 +121,9 @@ def test_reset_measures_the_standing_robot_as_the_planner_state():
 
 @pytest.mark.slow  # ~3 s of MuJoCo phases; the default run is near its 10-minute budget
 def test_standing_still_moves_the_target_and_obstacle_and_truncates():
-    env = hierarchy.AlienGoHierarchyEnv(config=hierarchy.HierarchyConfig(max_phases=2))
+    env = hierarchy.AlienGoHierarchyEnv(
+        tracking_policy=hierarchy.stand_still, config=hierarchy.HierarchyConfig(max_phases=2)
+    )
     x0 = _quiet_room(obstacle_velocity=(0.2, -0.1))
     x0 = np.asarray(TASK.join(TASK.split(jnp.asarray(x0), PARAMS)._replace(target_velocity=jnp.asarray([0.0, 0.1]))))
     obs, _ = env.reset(seed=0, options={"planner_state": x0})
@@ -141,7 +143,7 @@ def test_standing_still_moves_the_target_and_obstacle_and_truncates():
 
 @pytest.mark.slow  # 10-25 s, mostly compiling: in the slow run so that the default run fits 10 minutes
 def test_an_obstacle_running_into_the_trunk_ends_the_episode():
-    env = hierarchy.AlienGoHierarchyEnv()
+    env = hierarchy.AlienGoHierarchyEnv(tracking_policy=hierarchy.stand_still)
     env.reset(seed=0, options={"planner_state": _quiet_room(obstacle=(1.2, 0.0), obstacle_velocity=(-3.0, 0.0))})
     _, _, terminated, truncated, info = env.step(np.zeros(6, np.float32))
     assert terminated and not truncated
@@ -151,7 +153,7 @@ def test_an_obstacle_running_into_the_trunk_ends_the_episode():
 
 @pytest.mark.slow
 def test_standing_at_the_target_is_a_success():
-    env = hierarchy.AlienGoHierarchyEnv()
+    env = hierarchy.AlienGoHierarchyEnv(tracking_policy=hierarchy.stand_still)
     env.reset(seed=0, options={"planner_state": _quiet_room(target=(0.1, 0.0))})
     _, _, terminated, _, info = env.step(np.zeros(6, np.float32))
     assert terminated and info["success"] and info["reached"] and not info["collided"] and not info["fell"]
@@ -169,6 +171,24 @@ def test_the_tracking_policy_is_called_with_tracking_observations():
     env.reset(seed=1)
     env.step(env.action_space.sample())
     assert seen and all(shape == (69,) for shape in seen)
+
+
+def test_the_default_tracker_is_the_model_based_one_bound_to_the_tracking_env():
+    env = gymnasium.make("CactoAlienGo-v0").unwrapped
+    assert isinstance(env.tracking_policy, model_tracker.ModelTracker)
+    assert env.tracking_policy.env is env.tracker
+    bound = []
+
+    class Bindable:
+        def bind(self, tracking_env):
+            bound.append(tracking_env)
+
+        def __call__(self, obs):
+            return np.zeros(12)
+
+    env = hierarchy.AlienGoHierarchyEnv(tracking_policy=Bindable())
+    assert bound == [env.tracker]
+    np.testing.assert_array_equal(hierarchy.stand_still(np.zeros(69)), np.zeros(12))
 
 
 def test_bad_input_is_a_clear_error():

@@ -35,8 +35,11 @@ The room exists only in the planner's geometry: the walls, the obstacle and the 
 never simulated (MuJoCo's floor is flat and empty); collisions are the planner's test.
 
 The tracking policy: any callable observation [69] float32 -> action [12] (for CactoAlienGoTracking-v0; e.g. a
-CaT-PPO policy, cacto_algo.aliengo.load_policy). Without one (None) the action is zero: the joints hold
-the home pose and the robot stands without stepping -- a baseline, not a walker.
+CaT-PPO policy, cacto_algo.aliengo.load_policy). One with a ``bind`` method is bound to the env's tracking env
+(``policy.bind(env.tracker)``) before it is called: the model-based tracker (model_tracker.ModelTracker: convex
+MPC on the single rigid body, Cartesian swing PD; no learning) reads the MuJoCo state and the plan from there.
+Without one (None) the env walks with a ``ModelTracker()`` of the default settings. ``stand_still`` (zero
+actions: the joints hold the home pose, the robot stands without stepping) is the old baseline, by name.
 
 Rendering (``render_mode``): "rgb_array" (the current picture) or "rgb_array_list" (a picture every
 ``render_every`` control steps since the last ``render()`` call, the reset's included), from a free camera
@@ -58,7 +61,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from cacto_envs import functional
-from cacto_envs.tasks.aliengo import lipm, robot, room, tracking, tracking_env, trot_plan
+from cacto_envs.tasks.aliengo import lipm, model_tracker, robot, room, tracking, tracking_env, trot_plan
 from cacto_envs.tasks.aliengo.outcomes import TOLERANCE
 
 #: The planner task the hierarchy uses (a moving target and obstacle).
@@ -73,6 +76,11 @@ OBSTACLE_RGBA = (0.75, 0.3, 0.25, 1.0)
 TARGET_RGBA = (0.17, 0.63, 0.17, 1.0)
 TRAIL_RGBA = (0.1, 0.35, 0.85, 0.9)
 FOOTHOLD_RGBA = {0: (0.95, 0.6, 0.1, 1.0), 1: (0.55, 0.2, 0.75, 1.0)}
+
+
+def stand_still(observation) -> np.ndarray:
+    """The tracking action 0 whatever the observation: the joints hold the home pose (a baseline, not a walker)."""
+    return np.zeros(tracking.ACTION_DIM, np.float32)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -205,7 +213,8 @@ class AlienGoHierarchyEnv(gymnasium.Env):
     """CactoAlienGo-v0 (module docstring: the spec).
 
     Args:
-      tracking_policy: observation [69] -> action [12] of the tracking task; None: zero actions (stand still).
+      tracking_policy: observation [69] -> action [12] of the tracking task (bound to the tracking env first if it
+        has a ``bind`` method); None: a ``model_tracker.ModelTracker()``; ``stand_still``: zero actions.
       config: the hierarchy's settings.
       render_mode: None, "rgb_array" or "rgb_array_list".
     """
@@ -226,10 +235,14 @@ class AlienGoHierarchyEnv(gymnasium.Env):
             raise TypeError(f"tracking_policy must be callable (obs -> action), got {type(tracking_policy).__name__}")
         self.config = config = HierarchyConfig() if config is None else config
         self.render_mode = render_mode
-        self.tracking_policy = tracking_policy
         self.task = task = cacto_envs.make_task(PLANNER_ID)
         self.params = params = task.default_params()
         self.tracker = tracking_env.AlienGoTrackingEnv(config.tracking)
+        if tracking_policy is None:
+            tracking_policy = model_tracker.ModelTracker()
+        if callable(getattr(tracking_policy, "bind", None)):
+            tracking_policy.bind(self.tracker)
+        self.tracking_policy = tracking_policy
         self.metadata = {
             **self.metadata,
             "render_fps": int(round(1.0 / (config.render_every * self.tracker.control_dt))),
@@ -326,9 +339,7 @@ class AlienGoHierarchyEnv(gymnasium.Env):
         contact = np.asarray(self.tracker.memory.foot_contact, bool)
         tracking_rewards = []
         for i in range(steps):
-            tracking_action = (
-                np.zeros(tracking.ACTION_DIM) if self.tracking_policy is None else self.tracking_policy(obs)
-            )
+            tracking_action = self.tracking_policy(obs)
             obs, tracking_reward, _, _, info = self.tracker.step(np.asarray(tracking_action, np.float32))
             tracking_rewards.append(tracking_reward)
             scene = scene._replace(
