@@ -89,6 +89,7 @@ VARIANTS: dict[str, dict] = {
         "start_sampling": "uniform",
         "std_critic": False,
         "to_explore": 8,
+        "to_compaction": True,  # the explorations' naive budget (550) is ~3.4x their mean iterations
     },
     "rest-bb-slow-actor": {
         "batch_size": 512,
