@@ -1,4 +1,4 @@
-"""A model-based trot tracker for the AlienGO: convex MPC for the stance feet, Cartesian PD for the swing feet.
+"""A model-based trot tracker for the AlienGO: convex MPC for the stance feet, Jacobian-driven swing feet.
 
 No learning: a controller written from the robot's model, to stand beside (and by default replace) the CaT-PPO
 tracking policy in CactoAlienGo-v0. At every control step (0.02 s) of the tracking env it
@@ -11,8 +11,16 @@ tracking policy in CactoAlienGo-v0. At every control step (0.02 s) of the tracki
    Jacobian over the leg's three joints, ``mujoco.mj_jacSite``; bias = MuJoCo's ``qfrc_bias`` of those joints:
    gravity and Coriolis of the leg);
 3. moves each swing foot along a ``swing.SwingCurve`` from where it lifted off to its PLANNED foothold (the plan's
-   ``feet[k + 1]``; ``raibert_gain`` > 0 adds the Raibert velocity-error correction k (v - v_ref) sqrt(h / g),
-   off by default) with Cartesian PD through the same Jacobian: tau = J^T (Kp (p_d - p) + Kd (v_d - v)) + bias.
+   ``feet[k + 1]``), corrected Raibert-style by the trunk's tracking error: + k_v (v - v_ref) sqrt(h / g) +
+   k_p (c - c_ref), at most 0.1 m per axis (``raibert_gain`` k_v, ``position_gain`` k_p; 0.5 each). The
+   correction is needed: with two diagonal feet on the ground no force has a moment about the line through them,
+   so the trunk's offset from that line grows like an inverted pendulum's (cosh(omega t), omega ~ 5.7/s) whatever
+   the stance forces do, and only where the next feet land can catch it (docs/aliengo.md, "The model-based
+   tracker", measures the tracker with and without it). The swing foot is driven through the same Jacobian: its
+   position error is mapped to joint steps dq = J^-1 (p_d - p), its velocity to dq_d = J^-1 (v_d - v_carried)
+   (v_carried: what the trunk's motion gives the foot), and the env's own joint PD (500 Hz) tracks q + dq at
+   dq_d, with the leg's bias as feed-forward. (A Cartesian PD force J^T (Kp e + Kd e'), changed only every 20 ms
+   through the bridge below, asked for joint targets outside the action's range in the fast swings.)
 
 The bridge to the action. The tracking env's action is a joint-target vector: it holds q* = q_home +
 action_scale * action with the PD law tau = kp (q* - q) - kd qd for 10 physics steps. The tracker asks for
@@ -54,20 +62,19 @@ class ModelTrackerConfig:
       xy_fraction: the share of a swing after which the foot is above its foothold (it then comes straight down).
       touchdown_depth: how far below the floor the swing aims its last point (m), so that the foot lands by the
         phase's end.
-      swing_kp, swing_kd: the swing feet's Cartesian PD gains (N/m, N s/m).
       lead: how far ahead (s) of the control step the swing target is read (the hold's middle).
-      raibert_gain: the Raibert velocity-error correction of the footholds (0: the planned footholds).
+      raibert_gain, position_gain: the footholds' corrections (``_raibert``): k_v (v - v_ref) sqrt(h / g) +
+        k_p (c - c_ref), from the trunk's velocity and position errors, at most 0.1 m per axis, followed until the
+        foot is above its foothold (0 and 0: the planned footholds exactly).
     """
 
     mpc: srb_mpc.MPCConfig = srb_mpc.MPCConfig()
     swing_height: float = 0.08
     xy_fraction: float = 0.8
     touchdown_depth: float = 0.01
-    swing_kp: float = 700.0
-    swing_kd: float = 15.0
     lead: float = 0.01
-    raibert_gain: float = 0.0
-    position_gain: float = 0.0
+    raibert_gain: float = 0.5
+    position_gain: float = 0.5
 
 
 #: The PD hold's mean lag: the 10 physics steps of a control step see the state 0, 2, ..., 18 ms after it.
