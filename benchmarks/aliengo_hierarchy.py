@@ -1,9 +1,12 @@
-"""CactoAlienGo-v0, the AlienGO hierarchy: the step planner's phases walked in MuJoCo by the CaT-PPO tracking policy.
+"""CactoAlienGo-v0, the AlienGO hierarchy: the step planner's phases walked in MuJoCo by the CaT-PPO tracking policy
+(or, with ``--tracker model``, by the model-based tracker, which needs no run).
 
     cacto train CactoAlienGoPlanner-v1 --minutes 80 --out runs/aliengo-v1-actor                    # the planner
     python -m benchmarks.aliengo_tracking --minutes 120 --out runs/aliengo-tracking ...               # the tracker
     python -m benchmarks.aliengo_hierarchy --planner-run runs/aliengo-v1-actor \\
         --tracking-run runs/aliengo-tracking [--episodes 20] [--phases 60]
+    python -m benchmarks.aliengo_hierarchy --planner-run runs/aliengo-v1-actor --tracker model \\
+        --out benchmarks/results/aliengo_hierarchy_model_tracker_cpu.json
 
 For ``--episodes`` rooms of CactoAlienGoPlanner-v1's evaluation set (outcomes.evaluation_rooms, seed 1000), one
 episode of CactoAlienGo-v0 (cacto_envs.tasks.aliengo.hierarchy) per high-level controller:
@@ -83,7 +86,14 @@ def _strip(episodes: list[dict]) -> list[dict]:
 def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--planner-run", required=True, help="a CACTO run directory of CactoAlienGoPlanner-v1")
-    parser.add_argument("--tracking-run", required=True, help="a CaT-PPO run directory (benchmarks.aliengo_tracking)")
+    parser.add_argument("--tracking-run", help="a CaT-PPO run directory (benchmarks.aliengo_tracking)")
+    parser.add_argument(
+        "--tracker",
+        choices=("cat", "model"),
+        default="cat",
+        help="cat: the CaT-PPO policy of --tracking-run; model: the model-based tracker (model_tracker.ModelTracker, "
+        "no learning; the env's default)",
+    )
     parser.add_argument("--episodes", type=int, default=20)
     parser.add_argument("--phases", type=int, default=60, help="phases before an episode is truncated")
     parser.add_argument("--controllers", nargs="+", default=list(CONTROLLERS), choices=CONTROLLERS)
@@ -94,10 +104,13 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     if args.episodes < 1 or args.phases < 1:
         parser.error("--episodes and --phases must be positive")
+    if args.tracker == "cat" and not args.tracking_run:
+        parser.error("--tracker cat needs --tracking-run")
     result = training.load_run(Path(args.planner_run))
     if result.task_id != hierarchy.PLANNER_ID:
         parser.error(f"--planner-run trained {result.task_id}; the hierarchy plans with {hierarchy.PLANNER_ID}")
-    tracking_policy = tracker_runs.load_policy(args.tracking_run)
+    # the model-based tracker: None, the env's default (each env binds a fresh one to its own tracking env)
+    tracking_policy = tracker_runs.load_policy(args.tracking_run) if args.tracker == "cat" else None
     config = hierarchy.HierarchyConfig(max_phases=args.phases, size=tuple(args.video_size), render_every=2)
     env = hierarchy.AlienGoHierarchyEnv(tracking_policy=tracking_policy, config=config)
     task, params = env.task, env.params
@@ -124,13 +137,15 @@ def main(argv: list[str] | None = None) -> int:
     )
 
     report = {
-        "what": "CactoAlienGo-v0: planner phases walked in MuJoCo by the CaT-PPO tracking policy",
+        "what": "CactoAlienGo-v0: planner phases walked in MuJoCo by "
+        + ("the CaT-PPO tracking policy" if args.tracker == "cat" else "the model-based tracker (no learning)"),
+        "tracker": args.tracker,
         "command": " ".join(["python -m benchmarks.aliengo_hierarchy", *(argv if argv is not None else sys.argv[1:])]),
         "planner_run": args.planner_run,
         "planner_updates": int(result.progress.updates),
         "planner_wall_minutes": round(result.progress.wall_seconds / 60, 1),
         "tracking_run": args.tracking_run,
-        "tracking_env_steps": tracking_policy.env_steps,
+        "tracking_env_steps": None if tracking_policy is None else tracking_policy.env_steps,
         "episodes": args.episodes,
         "phases": args.phases,
         "eval_seed": outcomes.EVAL_SEED,
