@@ -16,7 +16,9 @@ task CactoAlienGoTracking-v0, the hierarchy env CactoAlienGo-v0); this package i
 - :mod:`~cacto_algo.aliengo.tracker`: the tracker's CaT spec, PPO settings and networks;
 - :mod:`~cacto_algo.aliengo.tracker_train`: its training (epochs under a wall-time budget, checkpoints, resume);
 - :mod:`~cacto_algo.aliengo.tracker_runs`: its run directories (checkpoints) and :func:`load_policy`;
-- :mod:`~cacto_algo.aliengo.tracker_eval`: its evaluations (MJX, MuJoCo, the touch-down errors).
+- :mod:`~cacto_algo.aliengo.tracker_eval`: its evaluations (MJX, MuJoCo, the touch-down errors);
+- :mod:`~cacto_algo.aliengo.model_tracker_eval`: the same measurements of the model-based tracker
+  (``cacto_envs.tasks.aliengo.model_tracker``, no learning; the hierarchy env's default tracker).
 
 The hierarchy with a trained tracker::
 
@@ -25,6 +27,7 @@ The hierarchy with a trained tracker::
     from cacto_algo.aliengo import load_policy
 
     env = gym.make("CactoAlienGo-v0", tracking_policy=load_policy("runs/aliengo-tracking"))
+    env = gym.make("CactoAlienGo-v0")  # the model-based tracker (no learning)
 
 Submodules load on first use: importing this package imports none of them.
 """

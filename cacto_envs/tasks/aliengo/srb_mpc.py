@@ -251,15 +251,26 @@ class ForceMPC:
             self._solver = osqp.OSQP()
             p = sparse.csc_matrix((p_values, self._p_rows, self._p_indptr), shape=hessian.shape)
             self._solver.setup(
-                p, gradient, self._a, low, high, verbose=False, eps_abs=1e-4, eps_rel=1e-4, max_iter=4000, polish=False
+                p,
+                gradient,
+                self._a,
+                low,
+                high,
+                verbose=False,
+                eps_abs=1e-4,
+                eps_rel=1e-4,
+                max_iter=4000,
+                polishing=False,
             )
         else:
             self._solver.update(Px=p_values, q=gradient, l=low, u=high)
-        result = self._solver.solve()
+        result = self._solver.solve(raise_error=False)
         self.last_status = str(result.info.status)
         if result.x is None or not np.all(np.isfinite(result.x)) or "solved" not in self.last_status.lower():
             return self.static_split(stance)
-        return np.asarray(result.x).reshape(n, len(robot.LEGS), 3)
+        forces = np.asarray(result.x).reshape(n, len(robot.LEGS), 3)
+        # a swing foot's force is zero up to OSQP's tolerance: make it exactly zero
+        return np.where(np.asarray(stance, float)[:, :, None] > 0.5, forces, 0.0)
 
     def static_split(self, stance: np.ndarray) -> np.ndarray:
         """[N, 4, 3] the weight m g shared equally by each step's stance feet (a fallback)."""
