@@ -91,6 +91,9 @@ VARIANTS: dict[str, dict] = {
         "to_explore": 8,
         "to_compaction": True,  # the explorations' naive budget (550) is ~3.4x their mean iterations
     },
+    # the point mass's row with 8 explorations in the later phases (the first, naive phase alone: 8 more solves of
+    # each of its 300 problems would take most of a 5-minute run); no compaction (its compile per batch size)
+    "explore-later": {"to_explore": 8, "to_explore_first": False},
     "rest-bb-slow-actor": {
         "batch_size": 512,
         "td_n": 1_000_000,
