@@ -32,7 +32,7 @@ from benchmarks import cells
 RESULTS = Path(__file__).parent / "results"
 CELLS = Path("out/ablation/cells")
 
-#: The "guided" options together (docs/algorithm.md, "Guided updates"): imitation of the TO solutions, capped
+#: The "guided" options together (docs/algorithm.md, "The actor's imitation term"): imitation of the TO solutions, capped
 #: solves kept, the naive fallback, exploratory warm starts, Monte-Carlo targets, small batches and short phases.
 GUIDED = {
     "actor_imitation_weight": 10.0,
@@ -79,7 +79,7 @@ VARIANTS: dict[str, dict] = {
         "std_critic": False,
     },
     # rest-bb-uniform, each start state also solved from 8 random-prefix warm starts (the best kept): on the car's
-    # grid, best-of-8 from the naive base alone reaches R 0.67 / G 0.975 (docs/algorithm.md)
+    # grid, best-of-8 from the naive base alone reaches R 0.67 / G 0.975 (docs/algorithm.md, "Exploratory warm starts")
     "rest-bb-uniform-explore": {
         "batch_size": 512,
         "td_n": 1_000_000,
