@@ -32,8 +32,9 @@ from benchmarks import cells
 RESULTS = Path(__file__).parent / "results"
 CELLS = Path("out/ablation/cells")
 
-#: The "guided" options together (docs/algorithm.md, "The actor's imitation term"): imitation of the TO solutions, capped
-#: solves kept, the naive fallback, exploratory warm starts, Monte-Carlo targets, small batches and short phases.
+#: The "guided" options together (docs/algorithm.md, "The actor's imitation term"): imitation of the TO solutions,
+#: capped solves kept, the naive fallback, exploratory warm starts, Monte-Carlo targets, small batches and short
+#: phases.
 GUIDED = {
     "actor_imitation_weight": 10.0,
     "to_keep_capped": True,
