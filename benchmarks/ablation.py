@@ -197,9 +197,9 @@ def run_cell(task_id: str, variant: str, seed: int, minutes: float) -> dict:
     if variant in ROW_VARIANTS:  # train the third party's copy with the row it gets, score it as the task itself
         copy = third_party_copy(task_id)
         trained = copy.id
-        row = {} if variant == "derived-row" else dataclasses.asdict(algo_defaults.GENERIC)
+        row = {} if variant == "derived-row" else algo_defaults.row_fields(algo_defaults.GENERIC)
         config = CactoConfig.for_task(copy.id, task=copy, max_minutes=minutes, **row)
-        overrides = row or dataclasses.asdict(algo_defaults.task_defaults(copy.id, copy))
+        overrides = row or algo_defaults.row_fields(algo_defaults.task_defaults(copy.id, copy))
     else:
         overrides = dict(VARIANTS[variant])
         if "td_n" in overrides:

@@ -15,7 +15,13 @@ import dataclasses
 
 @dataclasses.dataclass(frozen=True)
 class TaskDefaults:
-    """The per-task fields of a CactoConfig."""
+    """The per-task fields of a CactoConfig (each a CactoConfig field of the same name).
+
+    The fields after ``gradient_weight`` default to CactoConfig's own defaults, so a row that does not name them
+    leaves them as every configuration has them. ``start_sampling`` and ``std_critic`` are fields of the presets
+    (what tells CACTO-BIC from CACTO-SL): None keeps the preset's; a value replaces it for every configuration on
+    that task (a departure its row's comment and docs/algorithm.md must explain).
+    """
 
     to_problems: int
     total_updates: int
@@ -28,6 +34,12 @@ class TaskDefaults:
     to_warm_start_fallback: bool = False
     start_source: str = "distribution"
     gradient_weight: float = 1e3
+    to_explore: int = 0
+    to_compaction: bool = False
+    to_keep_capped: bool = False
+    start_rest_fraction: float = 0.0
+    start_sampling: str | None = None
+    std_critic: bool | None = None
 
 
 _PLANNER = TaskDefaults(
@@ -86,6 +98,11 @@ def derived_defaults(state_dim: int, control_dim: int, horizon: int) -> TaskDefa
     samples = n * (horizon + 1)
     buffer = int(min(2**18, max(2**15, 1 << (samples - 1).bit_length())))
     return TaskDefaults(n, 100 * n, horizon, 512, buffer)
+
+
+def row_fields(row: TaskDefaults) -> dict:
+    """The CactoConfig fields a row sets: every field, less the preset fields it leaves to the preset (None)."""
+    return {k: v for k, v in dataclasses.asdict(row).items() if v is not None}
 
 
 def task_defaults(task_id: str, task=None) -> TaskDefaults:

@@ -478,7 +478,7 @@ class CactoConfig:
         if algo not in ALGORITHMS:
             raise ValueError(f"unknown algo {algo!r}; choose one of {', '.join(ALGORITHMS)}")
         fields = dict(algo_defaults.ALGORITHM_PRESETS[algo])
-        fields.update(dataclasses.asdict(algo_defaults.task_defaults(task_id, task)))
+        fields.update(algo_defaults.row_fields(algo_defaults.task_defaults(task_id, task)))
         network = dict(fields.pop("network", {}))
         if isinstance(overrides.get("network"), dict):
             network.update(overrides.pop("network"))

@@ -1,6 +1,7 @@
 """The CactoConfig sections (cacto_algo/config.py): routing of the flat names, the flat view, replace, the nested
 to_dict / from_dict, and the migration of every committed config.json written in the flat form."""
 
+import dataclasses
 import json
 import subprocess
 from pathlib import Path
@@ -140,3 +141,27 @@ def test_derived_defaults_follow_the_rules_and_check_their_inputs():
     for bad in ((0, 1, 5), (1, 1.5, 5), (1, 1, True)):
         with pytest.raises(ValueError, match="positive int"):
             algo_defaults.derived_defaults(*bad)
+
+
+def test_a_row_replaces_a_preset_field_only_where_it_names_one(monkeypatch):
+    from cacto_algo import algo_defaults
+
+    plain = algo_defaults.TaskDefaults(300, 30_000, 200, 512, 2**17)
+    assert not {"start_sampling", "std_critic"} & set(algo_defaults.row_fields(plain))
+    named = dataclasses.replace(plain, start_sampling="uniform", std_critic=False, to_explore=3, to_keep_capped=True)
+    assert algo_defaults.row_fields(named)["start_sampling"] == "uniform"
+    monkeypatch.setitem(algo_defaults.TASK_DEFAULTS, "CactoPointMass-v0", plain)
+    bic = CactoConfig.for_task("CactoPointMass-v0", "cacto-bic")
+    assert (bic.start_sampling, bic.std_critic, bic.to_explore, bic.to_keep_capped) == ("biased", True, 0, False)
+    monkeypatch.setitem(algo_defaults.TASK_DEFAULTS, "CactoPointMass-v0", named)
+    for algo in ("cacto", "cacto-sl", "cacto-bic"):  # the row wins over every preset, the user over the row
+        config = CactoConfig.for_task("CactoPointMass-v0", algo)
+        assert (config.start_sampling, config.std_critic, config.to_explore, config.to_keep_capped) == (
+            "uniform",
+            False,
+            3,
+            True,
+        )
+    user = CactoConfig.for_task("CactoPointMass-v0", start_sampling="biased", std_critic=True)
+    assert (user.start_sampling, user.std_critic) == ("biased", True)
+    assert CactoConfig.for_task("CactoPointMass-v0").reduced_fraction == 0.25  # the preset's other fields stay
