@@ -343,9 +343,27 @@ def main(argv=None) -> int:
     return 0
 
 
+def merge_cells(previous: list[dict], new: list[dict]) -> list[dict]:
+    """``previous`` and ``new`` as one list, one cell per (variant, seed): a new cell replaces the previous one of
+    its variant and seed; sorted by variant, then seed."""
+    merged = {(c["variant"], c["seed"]): c for c in previous}
+    merged.update({(c["variant"], c["seed"]): c for c in new})
+    return [merged[k] for k in sorted(merged)]
+
+
 def _write_results(task_id: str, minutes: float, done: list[dict]) -> None:
     """benchmarks/results/ablation_<task>_<minutes>min_cpu.json: the finished cells, their summary, the task's
-    rows, and the stopped cells (:func:`stopped_cells`)."""
+    rows, and the stopped cells (:func:`stopped_cells`).
+
+    The cells already in the file (the committed ones, run in other sessions whose ``out/`` is gone) are kept,
+    those of this machine's ``out/`` replacing theirs of the same variant and seed (:func:`merge_cells`); a stopped
+    cell of the file is kept unless that variant and seed has finished or is stopped here too."""
+    path = RESULTS / f"ablation_{task_id}_{minutes:g}min_cpu.json"
+    previous = json.loads(path.read_text()) if path.exists() else {}
+    done = merge_cells(previous.get("cells") or [], done)
+    finished = {(c["variant"], c["seed"]) for c in done}
+    stopped = merge_cells(previous.get("stopped") or [], stopped_cells(task_id, minutes))
+    stopped = [c for c in stopped if (c["variant"], c["seed"]) not in finished]
     out = {
         "benchmark": "ablation",
         "task": task_id,
@@ -353,9 +371,9 @@ def _write_results(task_id: str, minutes: float, done: list[dict]) -> None:
         "summary": summary(done),
         "rows": done[0]["rows"] if done else None,
         "cells": done,
-        "stopped": stopped_cells(task_id, minutes),
+        "stopped": stopped,
     }
-    cells.write_json(RESULTS / f"ablation_{task_id}_{minutes:g}min_cpu.json", out)
+    cells.write_json(path, out)
 
 
 if __name__ == "__main__":

@@ -75,3 +75,27 @@ def test_stopped_cells_are_the_unfinished_run_directories_with_their_curves(tmp_
     stopped = ablation.stopped_cells("T-v0", 30)
     assert [(c["variant"], c["seed"]) for c in stopped] == [("rest", 1)]
     assert stopped[0]["last"]["best_basin_rate"] == 0.25 and stopped[0]["updates"] == 1000 and stopped[0]["stopped"]
+
+
+def test_results_keep_the_committed_cells_that_this_machine_did_not_run(tmp_path, monkeypatch):
+    import json
+
+    monkeypatch.chdir(tmp_path)  # no out/: a fresh checkout
+    monkeypatch.setattr(ablation, "RESULTS", tmp_path)
+
+    def cell(variant, seed, r):
+        score = {"best_basin_rate": r, "gap_closed": r, "mean_cost": -r}
+        return {"variant": variant, "seed": seed, "final": score, "best": score, "rows": {"naive": r}}
+
+    committed = {"cells": [cell("a", 0, 0.1), cell("a", 1, 0.2)], "stopped": [{"variant": "b", "seed": 0}]}
+    committed["stopped"].append({"variant": "a", "seed": 2})  # finishes below: leaves the stopped list
+    (tmp_path / "ablation_T-v0_5min_cpu.json").write_text(json.dumps(committed))
+    ablation._write_results("T-v0", 5.0, [cell("a", 1, 0.9), cell("a", 2, 0.5)])
+    out = json.loads((tmp_path / "ablation_T-v0_5min_cpu.json").read_text())
+    assert [(c["variant"], c["seed"], c["final"]["best_basin_rate"]) for c in out["cells"]] == [
+        ("a", 0, 0.1),
+        ("a", 1, 0.9),
+        ("a", 2, 0.5),
+    ]
+    assert out["summary"]["a"]["seeds"] == [0, 1, 2] and out["summary"]["a"]["final_best_basin_rate"]["median"] == 0.5
+    assert [(c["variant"], c["seed"]) for c in out["stopped"]] == [("b", 0)]
