@@ -35,6 +35,18 @@ CELLS = Path("out/ablation/cells")
 #: The "guided" options together (docs/algorithm.md, "The actor's imitation term"): imitation of the TO solutions,
 #: capped solves kept, the naive fallback, exploratory warm starts, Monte-Carlo targets, small batches and short
 #: phases.
+#: Monte-Carlo targets, batch 512, capped solves kept, half the start states at rest, every solution in a 2^19
+#: buffer, uniform start states, no std-critic.
+REST_BB_UNIFORM = {
+    "batch_size": 512,
+    "td_n": 1_000_000,
+    "to_keep_capped": True,
+    "start_rest_fraction": 0.5,
+    "buffer_size": 2**19,
+    "start_sampling": "uniform",
+    "std_critic": False,
+}
+
 GUIDED = {
     "actor_imitation_weight": 10.0,
     "to_keep_capped": True,
@@ -70,25 +82,11 @@ VARIANTS: dict[str, dict] = {
         "start_rest_fraction": 0.5,
         "buffer_size": 2**19,
     },
-    "rest-bb-uniform": {
-        "batch_size": 512,
-        "td_n": 1_000_000,
-        "to_keep_capped": True,
-        "start_rest_fraction": 0.5,
-        "buffer_size": 2**19,
-        "start_sampling": "uniform",
-        "std_critic": False,
-    },
+    "rest-bb-uniform": REST_BB_UNIFORM,
     # rest-bb-uniform, each start state also solved from 8 random-prefix warm starts (the best kept): on the car's
     # grid, best-of-8 from the naive base alone reaches R 0.67 / G 0.975 (docs/algorithm.md, "Exploratory warm starts")
     "rest-bb-uniform-explore": {
-        "batch_size": 512,
-        "td_n": 1_000_000,
-        "to_keep_capped": True,
-        "start_rest_fraction": 0.5,
-        "buffer_size": 2**19,
-        "start_sampling": "uniform",
-        "std_critic": False,
+        **REST_BB_UNIFORM,
         "to_explore": 8,
         "to_compaction": True,  # the explorations' naive budget (550) is ~3.4x their mean iterations
     },
