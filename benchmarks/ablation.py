@@ -90,6 +90,14 @@ VARIANTS: dict[str, dict] = {
         "to_explore": 8,
         "to_compaction": True,  # the explorations' naive budget (550) is ~3.4x their mean iterations
     },
+    # the same, its updates bounded by the 60 minutes alone (the car spends its 200 000 in 43-47): continues a
+    # rest-bb-uniform-explore run directory copied to its name
+    "rest-bb-uniform-explore-long": {
+        **REST_BB_UNIFORM,
+        "to_explore": 8,
+        "to_compaction": True,
+        "total_updates": 1_000_000,
+    },
     # the point mass's row with 8 explorations in the later phases (the first, naive phase alone: 8 more solves of
     # each of its 300 problems would take most of a 5-minute run); no compaction (its compile per batch size)
     "explore-later": {"to_explore": 8, "to_explore_first": False},
