@@ -61,7 +61,24 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
     # td_n 200 = T (the authors' code: 50): Monte-Carlo targets, no bootstrap; batch 512 (the authors': 2048): 4x the
     # steps of a CPU minute (why both: docs/algorithm.md)
     "CactoPointMass-v0": TaskDefaults(300, 30_000, 200, 512, 2**17),
-    "CactoDubinsCar-v0": TaskDefaults(500, 200_000, 50, 2048, 2**16, actor_weight_decay=1e-2),
+    # not in the authors' code (they: TD(50), batch 2048, 2^16, biased start states and the std-critic): Monte-Carlo
+    # targets TD(T), batch 512, every solution of the run in a 2^19 buffer, capped solves kept, half the start states
+    # at rest, uniform start states and no std-critic (for every configuration on the car), 8 random-prefix
+    # explorations per start state, compacted solves (why, measured over 3 seeds: docs/algorithm.md, "The car's row")
+    "CactoDubinsCar-v0": TaskDefaults(
+        500,
+        200_000,
+        200,
+        512,
+        2**19,
+        actor_weight_decay=1e-2,
+        to_explore=8,
+        to_compaction=True,
+        to_keep_capped=True,
+        start_rest_fraction=0.5,
+        start_sampling="uniform",
+        std_critic=False,
+    ),
     "CactoManipulator-v0": TaskDefaults(550, 330_000, 50, 1024, 2**17),
     "CactoReacher-v0": TaskDefaults(250, 150_000, 62, 2048, 2**17),
     # not in the authors' code: the naive budget and fallback, start states from the actor, gradient_weight 10

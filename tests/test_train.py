@@ -283,7 +283,10 @@ def test_presets_and_per_task_table():
         assert (cfg.std_critic, cfg.start_sampling, cfg.problems_at(1)) == (False, "uniform", 300)
     assert CactoConfig.for_task("CactoSingleIntegrator-v0").td_n == 25
     car = CactoConfig.for_task("CactoDubinsCar-v0")
-    assert (car.to_problems, car.total_updates, car.buffer_size, car.actor_weight_decay) == (500, 200_000, 2**16, 1e-2)
+    assert (car.to_problems, car.total_updates, car.buffer_size, car.actor_weight_decay) == (500, 200_000, 2**19, 1e-2)
+    # the car's row replaces the presets' start sampling and std-critic, and adds exploration (docs/algorithm.md)
+    assert (car.start_sampling, car.std_critic, car.reduced_fraction, car.to_explore) == ("uniform", False, 0.25, 8)
+    assert (car.td_n, car.batch_size, car.start_rest_fraction, car.to_keep_capped) == (200, 512, 0.5, True)
     assert CactoConfig.for_task("CactoManipulator-v0").batch_size == 1024
     # a registered task missing from the table gets the row derived from its dimensions and horizon (the third
     # party's pendulum: n 3, m 1, T 60): N = 50 (n + m), 100 N updates, Monte-Carlo TD(T), the first phase in the
