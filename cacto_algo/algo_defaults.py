@@ -64,10 +64,12 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
     # not in the authors' code (they: TD(50), batch 2048, 2^16, biased start states and the std-critic): Monte-Carlo
     # targets TD(T), batch 512, every solution of the run in a 2^19 buffer, capped solves kept, half the start states
     # at rest, uniform start states and no std-critic (for every configuration on the car), 8 random-prefix
-    # explorations per start state, compacted solves (why, measured over 3 seeds: docs/algorithm.md, "The car's row")
+    # explorations per start state, compacted solves; 300 000 updates (the authors': 200 000, which this row spends in
+    # 43-44 minutes of one core; 60 minutes reach 275 000-286 000) (why, measured over 3 seeds: docs/algorithm.md,
+    # "The car's row")
     "CactoDubinsCar-v0": TaskDefaults(
         500,
-        200_000,
+        300_000,
         200,
         512,
         2**19,

@@ -283,7 +283,7 @@ def test_presets_and_per_task_table():
         assert (cfg.std_critic, cfg.start_sampling, cfg.problems_at(1)) == (False, "uniform", 300)
     assert CactoConfig.for_task("CactoSingleIntegrator-v0").td_n == 25
     car = CactoConfig.for_task("CactoDubinsCar-v0")
-    assert (car.to_problems, car.total_updates, car.buffer_size, car.actor_weight_decay) == (500, 200_000, 2**19, 1e-2)
+    assert (car.to_problems, car.total_updates, car.buffer_size, car.actor_weight_decay) == (500, 300_000, 2**19, 1e-2)
     # the car's row replaces the presets' start sampling and std-critic, and adds exploration (docs/algorithm.md)
     assert (car.start_sampling, car.std_critic, car.reduced_fraction, car.to_explore) == ("uniform", False, 0.25, 8)
     assert (car.td_n, car.batch_size, car.start_rest_fraction, car.to_keep_capped) == (200, 512, 0.5, True)
