@@ -11,11 +11,13 @@ continues that run to the longer budget). Per cell it keeps the evaluation curve
 (``cells.eval_curve``), the held-out diagnostics of every iteration (``cacto_algo.diagnostics``, the phase's
 capped / dropped solves and the share of actor warm starts that beat the naive one), and the final scores of both
 the newest actor and the best one on the validation set (``cacto_algo.selection``). Writes
-benchmarks/results/ablation_<task>_<minutes>min_cpu.json with every stored cell of that task and budget and per
+benchmarks/results/ablation_<task>_<minutes>min_cpu.json with every stored cell of that task and budget (the
+cells already in that file kept, this machine's replacing theirs of the same variant and seed) and per
 variant the median and range of the final scores over seeds, next to the task's no-learning rows. A variant is a
 set of overrides of the task's defaults at the cell's commit (its ``provenance``; newer cells also store the
 resolved ``config``): the point mass's "defaults" cells before commit 4c49cf9 ran its old batch of 2048, the same
-config as "batch-2048" now.
+config as "batch-2048" now, and the car's "defaults" cells ran its authors' row, which the car's row replaced
+(with ``rest-bb-uniform-explore``'s config and 300 000 updates) at the commit that measured that variant.
 """
 
 from __future__ import annotations
