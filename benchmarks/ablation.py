@@ -34,9 +34,6 @@ from benchmarks import cells
 RESULTS = Path(__file__).parent / "results"
 CELLS = Path("out/ablation/cells")
 
-#: The "guided" options together (docs/algorithm.md, "The actor's imitation term"): imitation of the TO solutions,
-#: capped solves kept, the naive fallback, exploratory warm starts, Monte-Carlo targets, small batches and short
-#: phases.
 #: Monte-Carlo targets, batch 512, capped solves kept, half the start states at rest, every solution in a 2^19
 #: buffer, uniform start states, no std-critic.
 REST_BB_UNIFORM = {
@@ -48,7 +45,13 @@ REST_BB_UNIFORM = {
     "start_sampling": "uniform",
     "std_critic": False,
 }
+#: REST_BB_UNIFORM with 8 random-prefix explorations per start state (the best solve kept), compacted: the
+#: explorations' naive budget (550) is ~3.4x their mean iterations. The car's row since it was measured.
+REST_BB_UNIFORM_EXPLORE = {**REST_BB_UNIFORM, "to_explore": 8, "to_compaction": True}
 
+#: The "guided" options together (docs/algorithm.md, "The actor's imitation term"): imitation of the TO solutions,
+#: capped solves kept, the naive fallback, exploratory warm starts, Monte-Carlo targets, small batches and short
+#: phases.
 GUIDED = {
     "actor_imitation_weight": 10.0,
     "to_keep_capped": True,
@@ -87,19 +90,10 @@ VARIANTS: dict[str, dict] = {
     "rest-bb-uniform": REST_BB_UNIFORM,
     # rest-bb-uniform, each start state also solved from 8 random-prefix warm starts (the best kept): on the car's
     # grid, best-of-8 from the naive base alone reaches R 0.67 / G 0.975 (docs/algorithm.md, "Exploratory warm starts")
-    "rest-bb-uniform-explore": {
-        **REST_BB_UNIFORM,
-        "to_explore": 8,
-        "to_compaction": True,  # the explorations' naive budget (550) is ~3.4x their mean iterations
-    },
-    # the same, its updates bounded by the 60 minutes alone (the car spends its 200 000 in 43-47): continues a
+    "rest-bb-uniform-explore": REST_BB_UNIFORM_EXPLORE,
+    # the same, its updates bounded by the 60 minutes alone (the car spends its 200 000 in 43-44): continues a
     # rest-bb-uniform-explore run directory copied to its name
-    "rest-bb-uniform-explore-long": {
-        **REST_BB_UNIFORM,
-        "to_explore": 8,
-        "to_compaction": True,
-        "total_updates": 1_000_000,
-    },
+    "rest-bb-uniform-explore-long": {**REST_BB_UNIFORM_EXPLORE, "total_updates": 1_000_000},
     # the point mass's row with 8 explorations in the later phases (the first, naive phase alone: 8 more solves of
     # each of its 300 problems would take most of a 5-minute run); no compaction (its compile per batch size)
     "explore-later": {"to_explore": 8, "to_explore_first": False},

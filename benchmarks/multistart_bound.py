@@ -15,7 +15,6 @@ benchmarks/results/multistart_bound_<task>_cpu.json.
 from __future__ import annotations
 
 import argparse
-import json
 import time
 from pathlib import Path
 
@@ -27,6 +26,7 @@ import cacto_envs
 from cacto_algo import multistart
 from cacto_algo.evaluate import default_config, hard_region_grid, load_reference
 from cacto_algo.provenance import provenance
+from cacto_algo.run import write_json
 from cacto_algo.scores import score
 from cacto_algo.trajopt import solve_batch
 
@@ -101,8 +101,7 @@ def main(argv: list[str] | None = None) -> dict:
             f"{r['mean_cost']:>8.2f}"
         )
     out = args.out or RESULTS / f"multistart_bound_{args.task}_cpu.json"
-    out.parent.mkdir(parents=True, exist_ok=True)
-    out.write_text(json.dumps({"benchmark": "multistart_bound", **result, "provenance": provenance()}, indent=1))
+    write_json(out, {"benchmark": "multistart_bound", **result, "provenance": provenance()})
     print(f"wrote {out}")
     return result
 
