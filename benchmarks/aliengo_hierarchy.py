@@ -107,11 +107,13 @@ def main(argv: list[str] | None = None) -> int:
     if args.tracker == "cat" and not args.tracking_run:
         parser.error("--tracker cat needs --tracking-run")
     result = training.load_run(Path(args.planner_run))
-    if result.task_id != hierarchy.PLANNER_ID:
-        parser.error(f"--planner-run trained {result.task_id}; the hierarchy plans with {hierarchy.PLANNER_ID}")
+    if result.task_id not in hierarchy.PLANNER_IDS:
+        parser.error(f"--planner-run trained {result.task_id}; the hierarchy plans with one of {hierarchy.PLANNER_IDS}")
     # the model-based tracker: None, the env's default (each env binds a fresh one to its own tracking env)
     tracking_policy = tracker_runs.load_policy(args.tracking_run) if args.tracker == "cat" else None
-    config = hierarchy.HierarchyConfig(max_phases=args.phases, size=tuple(args.video_size), render_every=2)
+    config = hierarchy.HierarchyConfig(
+        max_phases=args.phases, size=tuple(args.video_size), render_every=2, planner_id=result.task_id
+    )
     env = hierarchy.AlienGoHierarchyEnv(tracking_policy=tracking_policy, config=config)
     task, params = env.task, env.params
     rooms = outcomes.evaluation_rooms(task, params, args.episodes)

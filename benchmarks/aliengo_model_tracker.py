@@ -10,8 +10,9 @@ Two measurements (``cacto_algo.aliengo.model_tracker_eval``), the tracker
   foothold, falls, the real-time factor and the tracker's milliseconds per control step; ``--ablation`` adds the
   same plans with the foothold corrections off (``raibert_gain = position_gain = 0``: the planned footholds
   exactly).
-* ``planner walks``: CactoAlienGo-v0 on the planner's evaluation rooms (outcomes.evaluation_rooms, seed 1000, as
-  benchmarks.aliengo_hierarchy), ``--phases`` phases at most, each phase decided by the high-level controller
+* ``planner walks``: CactoAlienGo-v0 (planning with ``--planner``, v1 by default) on the planner's evaluation rooms
+  (outcomes.evaluation_rooms, seed 1000 as benchmarks.aliengo_hierarchy, or ``--room-seed``), ``--phases`` phases
+  at most, each phase decided by the high-level controller
   ``--controller``: "naive TO" (iLQR from the standing-still warm start on the planner's model, every phase; no
   learning, the default) or, with ``--planner-run``, the planner policy alone or the policy-warm-started TO.
   Touch-down errors against the planned footholds, success (the target reached with no collision and no fall),
@@ -49,8 +50,14 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--ablation", action="store_true", help="also the random plans without foothold corrections")
     parser.add_argument("--rooms", type=int, default=10, help="hierarchy episodes on the evaluation rooms (0: none)")
     parser.add_argument("--phases", type=int, default=60)
+    parser.add_argument(
+        "--room-seed", type=int, default=outcomes.EVAL_SEED, help="the rooms' seed (the evaluation rooms': 1000)"
+    )
     parser.add_argument("--controller", choices=CONTROLLERS, default=NAIVE_TO)
-    parser.add_argument("--planner-run", help="a CACTO run of CactoAlienGoPlanner-v1 (for the policy controllers)")
+    parser.add_argument(
+        "--planner", choices=hierarchy.PLANNER_IDS, default=hierarchy.PLANNER_ID, help="the hierarchy's planner task"
+    )
+    parser.add_argument("--planner-run", help="a CACTO run of the --planner task (for the policy controllers)")
     parser.add_argument("--out", default=str(RESULTS / "aliengo_model_tracker_cpu.json"))
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
@@ -77,29 +84,30 @@ def main(argv: list[str] | None = None) -> int:
             report["random plans, planned footholds exactly (no corrections)"] = row
             print(json.dumps({"no corrections": _brief(row)}), flush=True)
     if args.rooms:
-        env = hierarchy.AlienGoHierarchyEnv(tracking_policy=hierarchy.stand_still)  # for the task only
+        hierarchy_config = hierarchy.HierarchyConfig(max_phases=args.phases, planner_id=args.planner)
+        env = hierarchy.AlienGoHierarchyEnv(tracking_policy=hierarchy.stand_still, config=hierarchy_config)  # task only
         task, params = env.task, env.params
-        rooms = outcomes.evaluation_rooms(task, params, args.rooms)
+        rooms = outcomes.evaluation_rooms(task, params, args.rooms, seed=args.room_seed)
         if args.controller == NAIVE_TO:
             controller = MPCController(task, params, None)
         else:
             from cacto_algo import training
             from cacto_algo.aliengo.controllers import high_level_controllers
 
-            controller = high_level_controllers(task, params, training.load_run(args.planner_run).policy())[
-                args.controller
-            ]
+            run = training.load_run(args.planner_run)
+            if run.task_id != args.planner:
+                parser.error(f"--planner-run trained {run.task_id}, not --planner {args.planner}")
+            controller = high_level_controllers(task, params, run.policy())[args.controller]
         agent = env_controller(task, params, controller)
-        walks = model_tracker_eval.hierarchy_walks(
-            agent, rooms, hierarchy.HierarchyConfig(max_phases=args.phases), config, progress
-        )
+        walks = model_tracker_eval.hierarchy_walks(agent, rooms, hierarchy_config, config, progress)
         episodes_detail = _strip(walks.pop("_episodes"))
         report["planner walks"] = {
+            "planner": args.planner,
             "controller": args.controller,
             "planner_run": args.planner_run,
             "rooms": args.rooms,
             "phases": args.phases,
-            "eval_seed": outcomes.EVAL_SEED,
+            "eval_seed": args.room_seed,
             **walks,
             "episodes_detail": episodes_detail,
         }

@@ -88,6 +88,8 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
     "CactoAlienGoPlanner-v0": _PLANNER,
     # not in the authors' code: v1 (moving target and obstacle) takes v0's row
     "CactoAlienGoPlanner-v1": _PLANNER,
+    # not in the authors' code: v2 (v1 with the detour distance) takes v0's row
+    "CactoAlienGoPlanner-v2": _PLANNER,
     # not in the authors' code: our choice for the 1-D illustration (horizon 100 steps)
     "CactoToy1D-v0": TaskDefaults(100, 5_000, 25, 512, 2**15),
 }

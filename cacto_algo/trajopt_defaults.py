@@ -24,6 +24,7 @@ class IterationBudget:
 ILQR_ITERATION_BUDGETS: dict[str, IterationBudget] = {
     'CactoAlienGoPlanner-v0': IterationBudget(naive=41, actor=23, n_starts=500, dtype='float32', converged_fraction=1.0000),
     'CactoAlienGoPlanner-v1': IterationBudget(naive=40, actor=23, n_starts=500, dtype='float32', converged_fraction=1.0000),
+    'CactoAlienGoPlanner-v2': IterationBudget(naive=41, actor=23, n_starts=500, dtype='float32', converged_fraction=1.0000),
     'CactoDubinsCar-v0': IterationBudget(naive=550, actor=135, n_starts=500, dtype='float32', converged_fraction=0.9980),
     'CactoManipulator-v0': IterationBudget(naive=221, actor=67, n_starts=500, dtype='float32', converged_fraction=1.0000),
     'CactoPointMass-v0': IterationBudget(naive=177, actor=42, n_starts=500, dtype='float32', converged_fraction=1.0000),

@@ -12,7 +12,7 @@ import gymnasium as _gymnasium
 from cacto_envs.goal import goal_view_id
 from cacto_envs.registry import TaskSpec, list_goal_views, list_tasks, make_task, register_task, task_spec
 from cacto_envs.task import Task
-from cacto_envs.tasks.aliengo import AlienGoPlanner, AlienGoPlannerMoving
+from cacto_envs.tasks.aliengo import AlienGoPlanner, AlienGoPlannerDetour, AlienGoPlannerMoving
 from cacto_envs.tasks.dubins_car import DubinsCar
 from cacto_envs.tasks.manipulator import Manipulator
 from cacto_envs.tasks.point_mass import PointMass, SingleIntegrator
@@ -28,6 +28,7 @@ for _task in (
     Reacher,
     AlienGoPlanner,
     AlienGoPlannerMoving,
+    AlienGoPlannerDetour,
 ):
     register_task(_task)
 del _task
@@ -57,4 +58,5 @@ __all__ = [
     "Reacher",
     "AlienGoPlanner",
     "AlienGoPlannerMoving",
+    "AlienGoPlannerDetour",
 ]

@@ -27,14 +27,14 @@ import tests.thirdparty.pendulum  # noqa: E402,F401  (registers ThirdPartyPendul
 THIRD_PARTY_ID = "ThirdPartyPendulum-v0"
 
 #: Registry tasks whose registry-wide cases (the conformance suites, the torch and CasADi views) run in the slow run
-#: only (``pytest -m slow``), so that the default run fits 10 minutes on 2 cores: the two step planners (their
+#: only (``pytest -m slow``), so that the default run fits 10 minutes on 2 cores: the three step planners (their
 #: cases compile for ~80 s; tests/test_aliengo_planner.py covers them in the default run) and the three costliest
 #: of the rest to compile, the car and the two MuJoCo arms (~40% of the registry-wide time; their own tests,
 #: tests/test_arms_mujoco.py, tests/test_new_tasks.py, tests/test_evaluate.py, stay in the default run). The
 #: default run keeps the registry-wide cases of the point mass, the single integrator, the 1-D toy and the
 #: third-party task registered from outside (tests/thirdparty): every code path of the views, on fewer tasks. The
 #: finite-difference check of every task's derivatives keeps all but the planners (``PLANNER_IDS``).
-PLANNER_IDS = ("CactoAlienGoPlanner-v0", "CactoAlienGoPlanner-v1")
+PLANNER_IDS = ("CactoAlienGoPlanner-v0", "CactoAlienGoPlanner-v1", "CactoAlienGoPlanner-v2")
 SLOW_REGISTRY_IDS = (
     *PLANNER_IDS,
     "CactoDubinsCar-v0",

@@ -18,7 +18,7 @@ import cacto_envs
 from cacto_envs import functional
 from cacto_envs.tasks.aliengo import lipm, room
 
-V0, V1 = "CactoAlienGoPlanner-v0", "CactoAlienGoPlanner-v1"
+V0, V1, V2 = "CactoAlienGoPlanner-v0", "CactoAlienGoPlanner-v1", "CactoAlienGoPlanner-v2"
 OMEGA2 = 9.81 / 0.5
 
 
@@ -210,7 +210,7 @@ def test_v1_moves_target_and_obstacle_by_velocity_times_duration(x64):
     np.testing.assert_allclose(task.terminal_cost(at_target, params), -50.0 * math.log1p(math.e) / 5.0, rtol=1e-9)
 
 
-@pytest.mark.parametrize("task_id", [V0, V1])
+@pytest.mark.parametrize("task_id", [V0, V1, pytest.param(V2, marks=pytest.mark.slow)])
 def test_restart_state_keeps_the_stance_pair_by_mirroring(x64, task_id):
     """An odd phase's state restarted at k = 0 is its mirror image about y = c*_y: under the mirrored controls its
     rollout is the mirror of the original's, with the same stance feet (mirrored), costs and feasibility; an even
@@ -259,7 +259,7 @@ def test_restart_state_keeps_the_stance_pair_by_mirroring(x64, task_id):
 
 
 @pytest.mark.slow  # 28 s (v0) and 54 s (v1), mostly compiling; tests/test_ilqr.py solves v0 in the default run
-@pytest.mark.parametrize("task_id", [V0, V1])
+@pytest.mark.parametrize("task_id", [V0, V1, V2])
 def test_ilqr_and_ipopt_reach_the_same_plans(x64, task_id):
     """iLQR (float64, tight tolerances) and IPOPT (the CasADi view, exact Hessians), both from the naive warm start
     (standing still), find the same plans on a few rooms; IPOPT started at the iLQR plan cannot improve it."""

@@ -25,9 +25,9 @@ TASK_IDS = cacto_envs.list_tasks()
 ALLOWED_WARNINGS = [
     r"A Box observation space minimum value is -infinity",
     r"A Box observation space maximum value is infinity",
-    # CactoAlienGoPlanner-v0 and -v1 are two tasks (v1 adds the moving target and obstacle), so Gymnasium's hint
-    # that v0 "is out of date" is expected.
-    r"The environment CactoAlienGoPlanner-v0 is out of date",
+    # CactoAlienGoPlanner-v0, -v1 and -v2 are three tasks (v1 adds the moving target and obstacle, v2 the detour
+    # distance), so Gymnasium's hint that v0 or v1 "is out of date" is expected.
+    r"The environment CactoAlienGoPlanner-v[01] is out of date",
 ]
 
 

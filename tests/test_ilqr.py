@@ -297,6 +297,7 @@ def test_value_gradient_matches_finite_differences():
 _SLOW_TO_COMPILE = {
     "CactoAlienGoPlanner-v0",
     "CactoAlienGoPlanner-v1",
+    "CactoAlienGoPlanner-v2",
     "CactoReacher-v0",
     "CactoManipulator-v0",
     "CactoDubinsCar-v0",  # 16 s

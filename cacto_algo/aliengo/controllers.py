@@ -31,7 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 import cacto_envs
-from cacto_algo import evaluate
+from cacto_algo import evaluate, multistart
 from cacto_algo.config import ILQRConfig
 from cacto_algo.trajopt import ILQRSolution, solve_batch
 from cacto_envs import functional
@@ -69,6 +69,9 @@ class MPCController:
       horizon: the planning window in phases; None keeps the task's. Another value solves on
         ``cacto_envs.make_task(task.id, horizon=horizon)`` (the same dynamics and costs, a longer window).
       config: the iLQR settings; None: the task's calibrated naive budget.
+      explore: also solve each state from this many random-prefix warm starts of its warm start
+        (``cacto_algo.multistart``, the same iLQR settings) and keep the cheapest successful plan; 0: none.
+      seed: the explorations' PRNG seed (advanced at every call).
 
     Attributes:
       window_task: the task the solves use.
@@ -76,9 +79,22 @@ class MPCController:
       success_rates: after each call, the share of the batch's solves that succeeded (host floats).
     """
 
-    def __init__(self, task, params, policy=None, horizon: int | None = None, config: ILQRConfig | None = None):
+    def __init__(
+        self,
+        task,
+        params,
+        policy=None,
+        horizon: int | None = None,
+        config: ILQRConfig | None = None,
+        explore: int = 0,
+        seed: int = 0,
+    ):
         if horizon is not None and (isinstance(horizon, bool) or not isinstance(horizon, int) or horizon < 1):
             raise ValueError(f"horizon must be a positive int or None, got {horizon!r}")
+        if isinstance(explore, bool) or not isinstance(explore, int) or explore < 0:
+            raise ValueError(f"explore must be an int >= 0, got {explore!r}")
+        self.explore = explore
+        self._key = jax.random.PRNGKey(seed)
         same = horizon is None or horizon == task.horizon
         self.window_task = task if same else cacto_envs.make_task(task.id, horizon=horizon)
         self.params, self.policy = params, policy
@@ -89,7 +105,13 @@ class MPCController:
         """The window's plans from states xs [B, n] (the whole iLQR solution)."""
         task, params = self.window_task, self.params
         us_init = None if self.policy is None else evaluate.policy_rollout(task, self.policy, xs, params)
-        solution = solve_batch(task, xs, us_init, params=params, config=self.config)
+        if self.explore:
+            self._key, key = jax.random.split(self._key)
+            solution, _ = multistart.solve_explored(
+                task, params, xs, us_init, self.config, count=self.explore, key=key, explore_config=self.config
+            )
+        else:
+            solution = solve_batch(task, xs, us_init, params=params, config=self.config)
         self.success_rates.append(float(np.mean(np.asarray(solution.success))))
         return solution
 

@@ -17,6 +17,9 @@ import sys
 import time
 from collections.abc import Mapping
 
+import jax
+import jax.numpy as jnp
+import numpy as np
 from tqdm import tqdm
 
 import cacto_envs
@@ -25,6 +28,44 @@ from cacto_envs.tasks.aliengo import outcomes
 
 #: The planner benchmark's row names of the three controllers' walks (its result files use them).
 WALKERS = ("policy alone", "naive TO (MPC)", "policy-warm-started TO (MPC)")
+
+
+def until_done(task, params, controller: BatchController, tolerance: float = outcomes.TOLERANCE) -> BatchController:
+    """``controller`` called only on the walks that are not over, the others standing still.
+
+    A walk is over once its state is at the target (within ``tolerance``), infeasible (a collision at a phase
+    end), not finite or faster than ``outcomes.FALL_SPEED``: its success is settled then (``outcomes.outcome``
+    counts what happens up to the first phase at the target). Its control is then the task's naive first
+    control, a phase of zero duration (the planners' standing still): its CoM, target and obstacle stay put. The live
+    states are passed to ``controller`` padded (with copies of the first one) to a power of two, so that a
+    jitted controller compiles for a few batch sizes only. What changes against walking every room to the end:
+    the time (the solves of rooms already settled are skipped) and the collision and fall rates, which then count
+    only what happens before a room's walk is over; successes and phases to the target are the same.
+    """
+    step = jax.jit(
+        jax.vmap(
+            lambda x: (
+                jnp.all(jnp.isfinite(x))
+                & (jnp.linalg.norm(task.split(x, params).com_velocity) <= outcomes.FALL_SPEED)
+                & task.is_feasible(x, params)
+                & (jnp.linalg.norm(task.split(x, params).com - task.split(x, params).target) > tolerance),
+                task.naive_controls(x, params)[0],
+            )
+        )
+    )
+
+    def act(xs):
+        xs = jnp.asarray(xs)
+        live, naive = step(xs)
+        live, us = np.asarray(live), np.array(naive)
+        rows = np.flatnonzero(live)
+        if rows.size:
+            size = 1 << int(np.ceil(np.log2(rows.size)))
+            padded = np.concatenate([rows, np.full(size - rows.size, rows[0])])
+            us[rows] = np.asarray(controller(xs[padded]))[: rows.size]
+        return us
+
+    return act
 
 
 def lipm_walks(
@@ -130,4 +171,56 @@ def window_walks(
     }
 
 
-__all__ = ["WALKERS", "lipm_walks", "planner_walks", "window_walks"]
+def reference_walks(
+    task_id: str,
+    walkers: Mapping[str, tuple[int, int]],
+    rooms: int = outcomes.EVAL_ROOMS,
+    phases: int = 120,
+    seed: int = outcomes.EVAL_SEED,
+    progress: bool = False,
+) -> dict:
+    """Planners that need no learning, walked on ``rooms`` rooms of the task (seed ``seed``) until done, each
+    failure classified (``outcomes.classify``).
+
+    Args:
+      task_id: the planner task (its calibrated naive iLQR budget is used).
+      walkers: name -> (planning window in phases, random-prefix explorations per phase): (10, 0) is naive MPC,
+        (H, K) the best of the naive warm start and K explorations of it at every phase (``MPCController``).
+      rooms, phases, seed: the rooms (``outcomes.evaluation_rooms``) and the walks' length in phases.
+      progress: a progress bar on stderr.
+
+    Returns:
+      The report: task, rooms, eval_seed, walk_phases, tolerance_m, ilqr_max_iter, and per walker its window,
+      explorations, the outcome's summary (collision and fall rates counting what happens before a walk is over:
+      ``until_done``), the count of each class, per_room_class, per_room_success and seconds; ``impassable_rooms``
+      (the rooms ``outcomes.passable`` rejects) and ``any_success_rate`` over the walkers.
+    """
+    task = cacto_envs.make_task(task_id)
+    params = task.default_params()
+    x0s = outcomes.evaluation_rooms(task, params, rooms, seed=seed)
+    report = {"task": task.id, "rooms": rooms, "eval_seed": seed, "walk_phases": phases}
+    report["tolerance_m"] = outcomes.TOLERANCE
+    successes = {}
+    for name, (horizon, explore) in walkers.items():
+        mpc = MPCController(task, params, None, horizon=horizon, explore=explore)
+        controller = until_done(task, params, mpc)
+        row = lipm_walks(task, params, x0s, {name: controller}, phases, progress, name)[name]
+        xs, us = row.pop("_trajectories")
+        scores = outcomes.outcome(task, params, xs, us)
+        classes = outcomes.classify(task, params, xs, us, scores)
+        successes[name] = row.pop("_success")
+        report["ilqr_max_iter"] = mpc.config.max_iter
+        report[name] = {
+            "horizon": horizon,
+            "explore": explore,
+            **row,
+            "classes": {c: classes.count(c) for c in outcomes.WALK_CLASSES},
+            "per_room_class": classes,
+            "per_room_success": successes[name].tolist(),
+        }
+    report["impassable_rooms"] = [i for i, x in enumerate(x0s) if not outcomes.passable(task, params, x)]
+    report["any_success_rate"] = float(np.mean(np.any(np.stack(list(successes.values())), axis=0)))
+    return report
+
+
+__all__ = ["WALKERS", "lipm_walks", "planner_walks", "reference_walks", "until_done", "window_walks"]

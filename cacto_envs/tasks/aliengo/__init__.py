@@ -1,7 +1,8 @@
 """The AlienGO quadruped tasks and their envs, the pieces of the hierarchy.
 
 - the step planner (planner.py, on lipm.py and room.py): CactoAlienGoPlanner-v0 / -v1, a LIPM trot through a
-  walled room past an obstacle, as cacto Tasks; outcomes.py scores its plans and walks them in receding horizon;
+  walled room past an obstacle, as cacto Tasks, and -v2 (planner_v2.py: v1 whose distance walks around the
+  obstacle); outcomes.py scores its plans and walks them in receding horizon;
 - the robot (robot.py: the MJCF, its layout, its standing pose and PD law);
 - tracking (tracking.py, the one definition; tracking_env.py, its Gymnasium env CactoAlienGoTracking-v0 on MuJoCo
   and a Brax env on MJX; tracking_vector.py, a vector env of MuJoCo simulations), following trot plans
@@ -16,5 +17,6 @@ by default, and cacto_envs imports nothing from cacto_algo.
 """
 
 from cacto_envs.tasks.aliengo.planner import AlienGoPlanner, AlienGoPlannerMoving
+from cacto_envs.tasks.aliengo.planner_v2 import AlienGoPlannerDetour
 
-__all__ = ["AlienGoPlanner", "AlienGoPlannerMoving"]
+__all__ = ["AlienGoPlanner", "AlienGoPlannerDetour", "AlienGoPlannerMoving"]

@@ -1,11 +1,12 @@
 """CactoAlienGo-v0: the AlienGO hierarchy -- the step planner decides each contact phase, a tracking policy walks
 it in MuJoCo.
 
-One env step is one contact phase of the trot. The ACTION is the step planner's (CactoAlienGoPlanner-v1's
-Gymnasium action: [-1, 1]^6, mapped linearly to the next pair's offsets, the CoP fraction and the phase duration;
-clipped). The env turns the measured robot state and that action into a one-phase trot plan (``phase_plan``: the
-LIPM's exact flow about the phase's CoP as the trunk reference, the next pair's footholds, trot_plan.from_lipm)
-and lets the tracking policy follow it in MuJoCo (``AlienGoTrackingEnv.follow`` then ``step``) for the phase's
+One env step is one contact phase of the trot. The ACTION is the step planner's (CactoAlienGoPlanner-v1's, or
+-v2's with ``HierarchyConfig.planner_id``: the same state and action, v2 another cost; its Gymnasium action:
+[-1, 1]^6, mapped linearly to the next pair's offsets, the CoP fraction and the phase duration; clipped). The
+env turns the measured robot state and that action into a one-phase trot plan (``phase_plan``: the LIPM's exact
+flow about the phase's CoP as the trunk reference, the next pair's footholds, trot_plan.from_lipm) and lets the
+tracking policy follow it in MuJoCo (``AlienGoTrackingEnv.follow`` then ``step``) for the phase's
 duration rounded to control steps (0.02 s). Meanwhile the target and the obstacle move at their constant
 velocities, in real time.
 
@@ -27,9 +28,9 @@ EPISODE END (``terminated``), checked at every control step unless said otherwis
   * reached: at the end of a phase the trunk is within ``tolerance`` (0.15 m) of the target.
 ``info["success"]``: reached, with no collision or fall before. Truncated after ``max_phases`` phases.
 
-RESET: a start state of CactoAlienGoPlanner-v1 (its room, obstacle, target, their velocities and the CoM), or
-``options={"planner_state": x}``; the robot stands at rest at the home pose with its trunk at the CoM, so the
-CoM velocity and the offsets start at 0 (not at the planner's random draws).
+RESET: a start state of the planner task (v1's distribution, which v2 shares: its room, obstacle, target, their
+velocities and the CoM), or ``options={"planner_state": x}``; the robot stands at rest at the home pose with its
+trunk at the CoM, so the CoM velocity and the offsets start at 0 (not at the planner's random draws).
 
 The room exists only in the planner's geometry: the walls, the obstacle and the target are drawn in pictures but
 never simulated (MuJoCo's floor is flat and empty); collisions are the planner's test.
@@ -64,8 +65,11 @@ from cacto_envs import functional
 from cacto_envs.tasks.aliengo import lipm, model_tracker, robot, room, tracking, tracking_env, trot_plan
 from cacto_envs.tasks.aliengo.outcomes import TOLERANCE
 
-#: The planner task the hierarchy uses (a moving target and obstacle).
+#: The planner task the hierarchy uses by default (a moving target and obstacle).
 PLANNER_ID = "CactoAlienGoPlanner-v1"
+#: The planner tasks the hierarchy can use (``HierarchyConfig.planner_id``): those with the moving target and
+#: obstacle, one state layout (v2 differs from v1 only in its cost: the reward).
+PLANNER_IDS = ("CactoAlienGoPlanner-v1", "CactoAlienGoPlanner-v2")
 #: Legs (robot.LEGS indices: FR 0, FL 1, RR 2, RL 3) of the (front, rear) stance feet in even and odd phases.
 STANCE_LEGS = {0: (1, 2), 1: (0, 3)}
 
@@ -95,6 +99,8 @@ class HierarchyConfig:
       render_every: control steps between the pictures of "rgb_array_list".
       size: (width, height) in pixels of each of a picture's two views (the room from above, and a close view
         following the trunk), side by side.
+      planner_id: the planner task whose state, action, start rooms and cost (the reward) the env uses, one of
+        ``PLANNER_IDS``.
     """
 
     max_phases: int = 60
@@ -103,8 +109,11 @@ class HierarchyConfig:
     tracking: tracking.TrackingConfig = tracking.TrackingConfig()
     render_every: int = 2
     size: tuple[int, int] = (480, 360)
+    planner_id: str = PLANNER_ID
 
     def __post_init__(self):
+        if self.planner_id not in PLANNER_IDS:
+            raise ValueError(f"planner_id must be one of {PLANNER_IDS}, got {self.planner_id!r}")
         if self.max_phases < 1 or self.render_every < 1:
             raise ValueError(
                 f"max_phases and render_every must be positive, got {self.max_phases}, {self.render_every}"
@@ -235,7 +244,7 @@ class AlienGoHierarchyEnv(gymnasium.Env):
             raise TypeError(f"tracking_policy must be callable (obs -> action), got {type(tracking_policy).__name__}")
         self.config = config = HierarchyConfig() if config is None else config
         self.render_mode = render_mode
-        self.task = task = cacto_envs.make_task(PLANNER_ID)
+        self.task = task = cacto_envs.make_task(config.planner_id)
         self.params = params = task.default_params()
         self.tracker = tracking_env.AlienGoTrackingEnv(config.tracking)
         if tracking_policy is None:

@@ -20,6 +20,7 @@ JAX, no solver: the solvers that make controllers live in cacto_algo and benchma
 from __future__ import annotations
 
 import dataclasses
+import functools
 from collections.abc import Callable
 
 import jax
@@ -196,3 +197,88 @@ def walk(task, params, x0s, controller: Controller, phases: int) -> tuple[np.nda
         xs.append(x)
         us.append(u)
     return np.stack([np.asarray(a) for a in xs], axis=1), np.stack([np.asarray(a) for a in us], axis=1)
+
+
+#: The grid step [m] of ``passable``'s search for a collision-free way.
+PASSABLE_RESOLUTION = 0.02
+
+
+def passable(task, params, x0, resolution: float = PASSABLE_RESOLUTION) -> bool:
+    """Whether a collision-free way exists from the start CoM of x0 [n] to the target, the obstacle held where it
+    starts (the trunk never turns: no yaw).
+
+    A grid search: the CoM positions of a ``resolution`` grid over the room that pass the task's feasibility test
+    (room.collision_free against the start obstacle and the walls), 4-connected, and whether the cells nearest the
+    start CoM and the target lie in one connected set. A room where this is False cannot be walked by any planner
+    while the obstacle stays put: its moving obstacle (v1, v2) may open or close a way later, which this does not
+    model. (The room's free space is an intersection of smooth shapes; a gap narrower than ``resolution`` may be
+    missed or seen.)
+    """
+    from scipy import ndimage
+
+    s = task.split(jnp.asarray(x0), params)
+    walls = np.asarray(s.walls, np.float64)
+    cells = _passable_grid_cells(resolution)
+    xs, ys = walls[2] + resolution * np.arange(cells), walls[3] + resolution * np.arange(cells)
+    free = np.array(_free_grid(resolution, cells, s.obstacle, s.walls))
+    free &= (xs <= walls[0])[:, None] & (ys <= walls[1])[None, :]
+    labels, _ = ndimage.label(free)
+
+    def cell(point, origin):
+        return int(np.clip(np.rint((float(point) - origin) / resolution), 0, cells - 1))
+
+    a = labels[cell(s.com[0], xs[0]), cell(s.com[1], ys[0])]
+    b = labels[cell(s.target[0], xs[0]), cell(s.target[1], ys[0])]
+    return bool(a != 0 and a == b)
+
+
+def _passable_grid_cells(resolution: float) -> int:
+    """Grid cells per side that cover the largest room (10 m, ``room.walls_from_uniforms``) at ``resolution``."""
+    return int(np.ceil(10.0 / resolution)) + 2
+
+
+@functools.partial(jax.jit, static_argnums=(0, 1))
+def _free_grid(resolution: float, cells: int, obstacle, walls) -> jax.Array:
+    """[cells, cells] bools: room.collision_free at the CoM positions (x-, y-) + resolution * (i, j); one
+    compilation for every room (cells past the room's far walls are cut by the caller)."""
+    steps = resolution * jnp.arange(cells, dtype=walls.dtype)
+    grid = jnp.stack(jnp.meshgrid(walls[2] + steps, walls[3] + steps, indexing="ij"), axis=-1)
+    free = jax.vmap(lambda c: room.collision_free(c, obstacle, walls))(grid.reshape(-1, 2))
+    return free.reshape(cells, cells)
+
+
+#: The classes of a walk's ending (``classify``), in the order they are tested.
+WALK_CLASSES = ("success", "impassable", "fell", "collided", "timed out", "stopped short")
+
+
+def classify(task, params, xs, us, scores: Outcome, window: int = 10, approach: float = 0.1) -> list[str]:
+    """Why each walk of xs [B, P+1, n], us [B, P, m] (scored as ``scores``) ended as it did: one of
+    ``WALK_CLASSES`` per walk, the first that applies:
+
+      success: reached the target before any collision, without falling;
+      impassable: no collision-free way from the start to the target with the obstacle where it starts
+        (``passable``): no planner could have walked it while the obstacle stays put;
+      fell / collided: the walk fell, or touched the obstacle or a wall (before the target);
+      timed out: still approaching at the end (its distance to the target shrank by more than ``approach`` m over
+        its last ``window`` phases): a longer walk might have reached it;
+      stopped short: none of these: it stopped, touching nothing, away from the target (a local minimum).
+    """
+    xs = np.asarray(xs)
+    classes = []
+    for b in range(xs.shape[0]):
+        if scores.success[b]:
+            classes.append("success")
+            continue
+        if not passable(task, params, xs[b, 0]):
+            classes.append("impassable")
+            continue
+        if scores.fell[b]:
+            classes.append("fell")
+            continue
+        if scores.collided[b]:
+            classes.append("collided")
+            continue
+        parts = [task.split(jnp.asarray(xs[b, j]), params) for j in (-1 - min(window, xs.shape[1] - 1), -1)]
+        before, after = (float(jnp.linalg.norm(p.com - p.target)) for p in parts)
+        classes.append("timed out" if before - after > approach else "stopped short")
+    return classes

@@ -274,11 +274,10 @@ class AlienGoPlanner(Task):
         s = self.split(x, params)
         w = lipm.omega(params.gravity, params.com_height)
         cop, _ = self.cop_and_duration(s, u)
-        d = s.com - s.target
         v = s.com_velocity / params.velocity_limit
         bounds = u / (0.9 * params.u_max)
         total = (
-            2.0 * wts.w_com * jnp.log1p(jnp.sum(d**2))
+            2.0 * wts.w_com * jnp.log1p(self.target_distance_sq(s))
             + wts.w_velocity * jnp.sum(s.com_velocity**2)
             + wts.w_barrier * jnp.sum(v**8)
             - wts.w_peak * costs.goal_valley(s.com, s.target)
@@ -291,6 +290,10 @@ class AlienGoPlanner(Task):
             + wts.w_barrier * jnp.sum(bounds**8)
         )
         return wts.scale * total
+
+    def target_distance_sq(self, s: PlanState) -> jax.Array:
+        """The squared distance [] from the CoM to the target that the cost's wc term reads: |c - c*|^2."""
+        return jnp.sum((s.com - s.target) ** 2)
 
     def terminal_cost(self, x, params):
         return self.running_cost(x, jnp.zeros(self.control_dim, x.dtype), params)

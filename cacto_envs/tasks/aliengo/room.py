@@ -121,3 +121,38 @@ def point_in_room(z, walls) -> jax.Array:
     """The point [2] of the room's rectangle at z ~ U(0, 1)^2 (uniform in the room)."""
     low, high = walls[2:4], walls[0:2]
     return low + z * (high - low)
+
+
+#: How sharply ``detour_distance`` rounds the radii of points near its disc onto it (softplus sharpness, 1/m).
+DETOUR_SHARPNESS = 20.0
+_DETOUR_EPS = 1e-12
+
+
+def detour_distance(a, b, center, radius, sharpness: float = DETOUR_SHARPNESS) -> jax.Array:
+    """The length of the shortest path from a [2] to b [2] that stays outside the disc (center [2], radius []).
+
+    The straight distance when the segment a-b clears the disc; otherwise the path wraps it: the tangent from a,
+    the arc, the tangent to b, of length sqrt(ra^2 - R^2) + sqrt(rb^2 - R^2) + R (theta - acos(R/ra) - acos(R/rb))
+    (ra, rb the points' distances from the centre, theta the angle between them seen from it, the shorter side
+    taken). The segment clears the disc exactly when theta <= acos(R/ra) + acos(R/rb), where both lengths agree,
+    and the length is continuously differentiable across that switch. A point inside the disc counts as on its
+    rim (its radius is a smooth max of its radius and R, softplus of ``sharpness``: 0.035 m above R at the rim
+    for the default, under 1 mm once 0.2 m outside), so the length is finite with finite derivatives
+    everywhere; behind the disc, on the line from b through the centre, the two sides tie and the length has a
+    ridge (a maximum across it, never a minimum).
+    """
+    dtype = jnp.result_type(a, float)
+    radius = jnp.asarray(radius, dtype)
+    u, v = a - center, b - center
+
+    def rim_radius(w):
+        r = jnp.sqrt(jnp.sum(w**2) + _DETOUR_EPS)
+        return radius + costs.softplus(r - radius, sharpness)
+
+    ra, rb = rim_radius(u), rim_radius(v)
+    cross = u[0] * v[1] - u[1] * v[0]
+    theta = jnp.arctan2(jnp.sqrt(cross**2 + _DETOUR_EPS), jnp.sum(u * v))
+    alpha, beta = jnp.arccos(radius / ra), jnp.arccos(radius / rb)
+    wrapped = jnp.sqrt(ra**2 - radius**2) + jnp.sqrt(rb**2 - radius**2) + radius * (theta - alpha - beta)
+    straight = jnp.sqrt(jnp.sum((a - b) ** 2) + _DETOUR_EPS)
+    return jnp.where(theta > alpha + beta, wrapped, straight)
