@@ -55,12 +55,8 @@ def test_until_done_calls_the_controller_on_live_rooms_only_padded_to_a_power_of
     np.testing.assert_allclose(seen[0][:3], np.asarray(rooms)[[1, 3, 4]])
     np.testing.assert_allclose(seen[0][3], np.asarray(rooms)[1])
     naive = np.asarray(task.naive_controls(rooms[0], params)[0])
-    for b in (0, 2):  # settled rooms stand still: a phase of zero duration moves no CoM, target or obstacle
+    for b in (0, 2):  # settled rooms get the naive first control
         np.testing.assert_allclose(us[b], naive)
-        after = task.split(task.dynamics(rooms[b], jnp.asarray(us[b]), params), params)
-        before = task.split(rooms[b], params)
-        for field in ("com", "com_velocity", "target", "obstacle"):
-            np.testing.assert_allclose(getattr(after, field), getattr(before, field), atol=1e-6)
     np.testing.assert_allclose(us[[1, 3, 4]], 0.01)
     # nothing live: the controller is not called
     seen.clear()
@@ -107,3 +103,29 @@ def test_parse_walker_and_mpc_explore_validation():
     for bad in (-1, 1.5, True):
         with pytest.raises(ValueError, match="explore"):
             MPCController(task, task.default_params(), explore=bad)
+
+
+@pytest.mark.slow  # compiles the planner's iLQR twice (~1 min)
+def test_mpc_with_explorations_never_plans_worse_than_naive_mpc():
+    task = cacto_envs.make_task(TASK)
+    params = task.default_params()
+    xs = outcomes.evaluation_rooms(task, params, 3, seed=5)
+    naive = MPCController(task, params).solve(jnp.asarray(xs))
+    explored = MPCController(task, params, explore=2, seed=1).solve(jnp.asarray(xs))
+    cost = lambda s: np.where(np.asarray(s.success), np.asarray(s.cost), np.inf)  # noqa: E731
+    assert np.all(cost(explored) <= cost(naive) + 1e-6 * np.abs(cost(naive)))
+
+
+def test_a_walk_that_holds_settled_rooms_keeps_them_where_they_settled():
+    task = cacto_envs.make_task(TASK)
+    params = task.default_params()
+    rooms = jnp.stack([_room(task, params, (0.05, 0.0)), _room(task, params, (-2.0, 0.0))])
+    low, high = task.control_bounds(params)
+    push = lambda xs, j: jnp.broadcast_to(0.5 * high, (xs.shape[0], task.control_dim))  # noqa: E731
+    xs, us = outcomes.walk(task, params, rooms, push, 3, hold_settled=True)
+    np.testing.assert_array_equal(xs[0], np.repeat(np.asarray(rooms[:1]), 4, axis=0))  # at the target: held
+    np.testing.assert_allclose(us[0], np.repeat(np.asarray(task.naive_controls(rooms[0], params)[:1]), 3, axis=0))
+    assert not np.allclose(xs[1, -1], rooms[1])  # the live one walked
+    free, _ = outcomes.walk(task, params, rooms, push, 3)
+    np.testing.assert_allclose(free[1], xs[1])  # as without holding
+    assert not np.allclose(free[0, -1], rooms[0])

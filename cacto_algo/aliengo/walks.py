@@ -31,34 +31,23 @@ WALKERS = ("policy alone", "naive TO (MPC)", "policy-warm-started TO (MPC)")
 
 
 def until_done(task, params, controller: BatchController, tolerance: float = outcomes.TOLERANCE) -> BatchController:
-    """``controller`` called only on the walks that are not over, the others standing still.
+    """``controller`` called only on the walks that are not over (``outcomes.settled``), for walks that hold the
+    settled ones (``outcomes.walk(..., hold_settled=True)``, which replaces their controls).
 
-    A walk is over once its state is at the target (within ``tolerance``), infeasible (a collision at a phase
-    end), not finite or faster than ``outcomes.FALL_SPEED``: its success is settled then (``outcomes.outcome``
-    counts what happens up to the first phase at the target). Its control is then the task's naive first
-    control, a phase of zero duration (the planners' standing still): its CoM, target and obstacle stay put. The live
-    states are passed to ``controller`` padded (with copies of the first one) to a power of two, so that a
-    jitted controller compiles for a few batch sizes only. What changes against walking every room to the end:
-    the time (the solves of rooms already settled are skipped) and the collision and fall rates, which then count
-    only what happens before a room's walk is over; successes and phases to the target are the same.
+    The live states are passed to ``controller`` padded (with copies of the first one) to a power of two, so that
+    a jitted controller compiles for a few batch sizes only; the settled ones get the task's naive first control.
     """
-    step = jax.jit(
+    settled = jax.jit(
         jax.vmap(
-            lambda x: (
-                jnp.all(jnp.isfinite(x))
-                & (jnp.linalg.norm(task.split(x, params).com_velocity) <= outcomes.FALL_SPEED)
-                & task.is_feasible(x, params)
-                & (jnp.linalg.norm(task.split(x, params).com - task.split(x, params).target) > tolerance),
-                task.naive_controls(x, params)[0],
-            )
+            lambda x: (outcomes.settled(task, params, x, tolerance), task.naive_controls(x, params)[0].astype(x.dtype))
         )
     )
 
     def act(xs):
         xs = jnp.asarray(xs)
-        live, naive = step(xs)
-        live, us = np.asarray(live), np.array(naive)
-        rows = np.flatnonzero(live)
+        done, naive = settled(xs)
+        us = np.array(naive)
+        rows = np.flatnonzero(~np.asarray(done))
         if rows.size:
             size = 1 << int(np.ceil(np.log2(rows.size)))
             padded = np.concatenate([rows, np.full(size - rows.size, rows[0])])
@@ -69,7 +58,14 @@ def until_done(task, params, controller: BatchController, tolerance: float = out
 
 
 def lipm_walks(
-    task, params, x0s, controllers: Mapping[str, BatchController], phases: int, progress: bool = False, desc="walks"
+    task,
+    params,
+    x0s,
+    controllers: Mapping[str, BatchController],
+    phases: int,
+    progress: bool = False,
+    desc="walks",
+    hold_settled: bool = False,
 ) -> dict:
     """Walk each controller ``phases`` phases from x0s [B, n] on the task's LIPM, one after the other.
 
@@ -81,6 +77,8 @@ def lipm_walks(
       phases: phases to walk.
       progress: a progress bar on stderr (one tick per controller call).
       desc: the bar's label.
+      hold_settled: walks that are over stay where they are (``outcomes.walk``); their rates of collisions and
+        falls then count only what happens before a walk is over.
 
     Returns:
       name -> the outcome's summary (``outcomes.Outcome.summary()``) plus ``seconds`` (the walk's wall time),
@@ -100,7 +98,7 @@ def lipm_walks(
     rows = {}
     for name, controller in controllers.items():
         start = time.perf_counter()
-        xs, us = outcomes.walk(task, params, x0s, ticking(controller), phases)
+        xs, us = outcomes.walk(task, params, x0s, ticking(controller), phases, hold_settled=hold_settled)
         o = outcomes.outcome(task, params, xs, us)
         rows[name] = {
             **o.summary(),
@@ -192,8 +190,9 @@ def reference_walks(
     Returns:
       The report: task, rooms, eval_seed, walk_phases, tolerance_m, ilqr_max_iter, and per walker its window,
       explorations, the outcome's summary (collision and fall rates counting what happens before a walk is over:
-      ``until_done``), the count of each class, per_room_class, per_room_success and seconds; ``impassable_rooms``
-      (the rooms ``outcomes.passable`` rejects) and ``any_success_rate`` over the walkers.
+      the walks hold their settled rooms, ``outcomes.walk``), the count of each class, per_room_class,
+      per_room_success and seconds; ``impassable_rooms`` (the rooms ``outcomes.passable`` rejects) and
+      ``any_success_rate`` over the walkers.
     """
     task = cacto_envs.make_task(task_id)
     params = task.default_params()
@@ -204,7 +203,7 @@ def reference_walks(
     for name, (horizon, explore) in walkers.items():
         mpc = MPCController(task, params, None, horizon=horizon, explore=explore)
         controller = until_done(task, params, mpc)
-        row = lipm_walks(task, params, x0s, {name: controller}, phases, progress, name)[name]
+        row = lipm_walks(task, params, x0s, {name: controller}, phases, progress, name, hold_settled=True)[name]
         xs, us = row.pop("_trajectories")
         scores = outcomes.outcome(task, params, xs, us)
         classes = outcomes.classify(task, params, xs, us, scores)

@@ -176,24 +176,51 @@ def window_state(task, x: jax.Array, phase: int) -> jax.Array:
 Controller = Callable[[jax.Array, int], jax.Array]
 
 
-def walk(task, params, x0s, controller: Controller, phases: int) -> tuple[np.ndarray, np.ndarray]:
+def settled(task, params, x, tolerance: float = TOLERANCE) -> jax.Array:
+    """Whether a walk at state x [n] is over, its success decided: at the target (within ``tolerance``),
+    infeasible (a collision at a phase end), not finite, or faster than ``FALL_SPEED``."""
+    s = task.split(x, params)
+    live = (
+        jnp.all(jnp.isfinite(x))
+        & (jnp.linalg.norm(s.com_velocity) <= FALL_SPEED)
+        & task.is_feasible(x, params)
+        & (jnp.linalg.norm(s.com - s.target) > tolerance)
+    )
+    return ~live
+
+
+def walk(
+    task, params, x0s, controller: Controller, phases: int, hold_settled: bool = False
+) -> tuple[np.ndarray, np.ndarray]:
     """Run ``controller`` in receding horizon for ``phases`` phases from x0s [B, n].
 
     Args:
       controller: (window states [B, n], phase j) -> physical controls [B, m]; it sees the state with its phase
         index set to j mod 2 (``window_state``) and its output is clipped into the control bounds.
       phases: how many phases to walk.
+      hold_settled: a walk that is over (``settled``) stays where it is: its state is kept as it is (its phase
+        index too) and its control recorded as the task's naive first control, the planners' standing still (a
+        phase of zero duration, so that its path is its state). Its success is the same as without (decided when
+        it settles); what it would have hit after is not walked.
 
     Returns:
       (xs [B, phases + 1, n], us [B, phases, m]) with the TRUE phase index in xs[..., -1] (0, 1, 2, ...).
     """
     low, high = task.control_bounds(params)
     step = jax.jit(jax.vmap(lambda x, u: task.dynamics(x, u, params)))
+    hold = jax.jit(
+        jax.vmap(lambda x: (settled(task, params, x), jnp.asarray(task.naive_controls(x, params)[0], x.dtype)))
+    )
     x = jnp.asarray(x0s)
     xs, us = [x], []
     for j in range(phases):
         u = jnp.clip(jnp.asarray(controller(window_state(task, x, j), j), x.dtype), low, high)
-        x = step(x, u)
+        if hold_settled:
+            done, naive = hold(x)
+            u = jnp.where(done[:, None], naive, u)
+            x = jnp.where(done[:, None], x, step(x, u))
+        else:
+            x = step(x, u)
         xs.append(x)
         us.append(u)
     return np.stack([np.asarray(a) for a in xs], axis=1), np.stack([np.asarray(a) for a in us], axis=1)
@@ -258,7 +285,7 @@ def classify(task, params, xs, us, scores: Outcome, window: int = 10, approach: 
       success: reached the target before any collision, without falling;
       impassable: no collision-free way from the start to the target with the obstacle where it starts
         (``passable``): no planner could have walked it while the obstacle stays put;
-      fell / collided: the walk fell, or touched the obstacle or a wall (before the target);
+      fell / collided: the walk fell, or touched the obstacle or a wall, whichever happened first;
       timed out: still approaching at the end (its distance to the target shrank by more than ``approach`` m over
         its last ``window`` phases): a longer walk might have reached it;
       stopped short: none of these: it stopped, touching nothing, away from the target (a local minimum).
@@ -272,13 +299,19 @@ def classify(task, params, xs, us, scores: Outcome, window: int = 10, approach: 
         if not passable(task, params, xs[b, 0]):
             classes.append("impassable")
             continue
-        if scores.fell[b]:
-            classes.append("fell")
-            continue
-        if scores.collided[b]:
-            classes.append("collided")
+        if scores.fell[b] or scores.collided[b]:  # whichever came first
+            classes.append(_first_failure(task, params, xs[b], us[b]))
             continue
         parts = [task.split(jnp.asarray(xs[b, j]), params) for j in (-1 - min(window, xs.shape[1] - 1), -1)]
         before, after = (float(jnp.linalg.norm(p.com - p.target)) for p in parts)
         classes.append("timed out" if before - after > approach else "stopped short")
     return classes
+
+
+def _first_failure(task, params, xs, us) -> str:
+    """ "collided" or "fell": which came first in one walk xs [P+1, n], us [P, m] (a tie: collided)."""
+    collisions = np.asarray(plan_collisions(task, params, jnp.asarray(xs), jnp.asarray(us)))
+    speed = np.linalg.norm(np.asarray(jax.vmap(lambda x: task.split(x, params).com_velocity)(jnp.asarray(xs))), axis=-1)
+    bad = ~np.all(np.isfinite(xs), axis=-1) | (speed > FALL_SPEED)
+    first = lambda flags: int(np.argmax(flags)) if flags.any() else len(flags)  # noqa: E731
+    return "collided" if first(collisions) <= first(bad) else "fell"
