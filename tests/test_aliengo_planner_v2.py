@@ -156,3 +156,33 @@ def test_passable_sees_a_corridor_blocked_by_the_obstacle():
     assert not outcomes.passable(task, params, room_with([1.0, 1.0, -1.0, -4.0], [0.0, -1.8]))
     assert outcomes.passable(task, params, room_with([5.0, 5.0, -5.0, -4.0], [0.0, -1.8]))
     assert outcomes.passable(task, params, room_with([1.0, 1.0, -1.0, -4.0], [3.0, 3.0]))
+
+
+def test_v2_holds_its_target_where_the_trunk_can_reach_it(x64):
+    v1, v2 = cacto_envs.make_task(V1), cacto_envs.make_task(V2)
+    params = v2.default_params()
+    s = v2.split(v2.sample_initial_state(jax.random.PRNGKey(1), params), params)
+    walls = jnp.asarray([1.2, 3.0, -2.0, -1.5])
+    x = v2.join(
+        s._replace(
+            walls=walls,
+            com=jnp.asarray([-1.0, -0.5]),
+            target=jnp.asarray([0.2, 0.1]),
+            target_velocity=jnp.asarray([0.1, -0.05]),
+        )
+    )
+    u = jnp.zeros(6).at[5].set(0.125)  # 0.5 s phases
+    y1, y2 = x, x
+    for _ in range(30):  # 15 s: v1's target walks 1.5 m in x, into the x+ wall
+        y1, y2 = v1.dynamics(y1, u, params), v2.dynamics(y2, u, params)
+    t1, t2 = v1.split(y1, params).target, v2.split(y2, params).target
+    np.testing.assert_allclose(t1, [0.2 + 1.5, 0.1 - 0.75], atol=1e-9)
+    low, high = planner_v2.reachable_box(walls, planner_v2.TARGET_MARGIN)
+    # x held 0.05 m inside the box (the wall's slab 0.25 m, the trunk's half-length 0.31 m); y moves on as in v1
+    np.testing.assert_allclose(t2, [1.2 - 0.25 - 0.31 - 0.05, 0.1 - 0.75], atol=1e-9)
+    np.testing.assert_allclose(high[0], 1.2 - 0.61, atol=1e-12)
+    np.testing.assert_allclose(low[1], -1.5 + 0.25 + 0.15 + 0.05, atol=1e-12)
+    # the distance feature follows the held target
+    np.testing.assert_allclose(y2[21], jnp.linalg.norm(y2[4:6] - t2), rtol=1e-9)
+    # and a trunk at the held target clears the walls
+    assert bool(room.collision_free(t2, jnp.asarray([-1.5, 2.5]), walls))

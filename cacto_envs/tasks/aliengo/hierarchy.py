@@ -8,7 +8,7 @@ env turns the measured robot state and that action into a one-phase trot plan (`
 flow about the phase's CoP as the trunk reference, the next pair's footholds, trot_plan.from_lipm) and lets the
 tracking policy follow it in MuJoCo (``AlienGoTrackingEnv.follow`` then ``step``) for the phase's
 duration rounded to control steps (0.02 s). Meanwhile the target and the obstacle move at their constant
-velocities, in real time.
+velocities, in real time (the target as the planner task moves it, ``move_target``: v2 keeps it reachable).
 
 OBSERVATION (24, float32): the planner's observation of the MEASURED state (``measured_state``):
   * CoM c := the trunk origin's xy (the plan's "base", see trot_plan), c' := its world xy velocity;
@@ -213,6 +213,7 @@ class _Compiled:
     plan = staticmethod(jax.jit(phase_plan, static_argnums=0))
     cost = staticmethod(jax.jit(lambda task, params, x, u: task.running_cost(x, u, params), static_argnums=0))
     free = staticmethod(jax.jit(room.collision_free))
+    move_target = staticmethod(jax.jit(lambda task, *args: task.move_target(*args), static_argnums=0))
 
 
 _COMPILED = _Compiled()
@@ -265,6 +266,7 @@ class AlienGoHierarchyEnv(gymnasium.Env):
         self._to_control = functools.partial(_COMPILED.to_control, task, params)
         self._plan = lambda x, u, f: _COMPILED.plan(task, params, x, u, f, config.base_height)
         self._cost = functools.partial(_COMPILED.cost, task, params)
+        self._move_target = functools.partial(_COMPILED.move_target, task)
         self._free = _COMPILED.free
         self._renderer = None
         self._frames: list[np.ndarray] = []
@@ -352,7 +354,8 @@ class AlienGoHierarchyEnv(gymnasium.Env):
             obs, tracking_reward, _, _, info = self.tracker.step(np.asarray(tracking_action, np.float32))
             tracking_rewards.append(tracking_reward)
             scene = scene._replace(
-                obstacle=scene.obstacle + dt * scene.obstacle_velocity, target=scene.target + dt * scene.target_velocity
+                obstacle=scene.obstacle + dt * scene.obstacle_velocity,
+                target=np.asarray(self._move_target(scene.target, scene.target_velocity, scene.walls, dt), np.float64),
             )
             base = self.tracker.data.qpos[0:2].copy()
             now = np.asarray(self.tracker.memory.foot_contact, bool)  # (the step's own readings)

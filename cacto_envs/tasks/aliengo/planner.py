@@ -264,10 +264,16 @@ class AlienGoPlanner(Task):
                 com=com,
                 com_velocity=velocity,
                 obstacle=s.obstacle + s.obstacle_velocity * duration,
-                target=s.target + s.target_velocity * duration,
+                target=self.move_target(s.target, s.target_velocity, s.walls, duration),
                 k=s.k + self.dt,
             )
         )
+
+    def move_target(self, target, velocity, walls, duration):
+        """Where the target [2] is after ``duration`` seconds at ``velocity`` in the room ``walls``: straight on
+        (v0's target has zero velocity). The hierarchy env moves its target with this too."""
+        del walls
+        return target + velocity * duration
 
     def running_cost(self, x, u, params):
         wts = params.weights

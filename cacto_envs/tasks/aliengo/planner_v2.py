@@ -1,11 +1,13 @@
-"""CactoAlienGoPlanner-v2: the moving-target planner (v1) with a cost whose minimum is the target from any room.
+"""CactoAlienGoPlanner-v2: the moving-target planner (v1) with a cost whose minimum is the target from any room, and
+a target that stays where the trunk can reach it.
 
-Why a new version (measured, docs/aliengo.md "What bounds the walks"): naive MPC on v1, solved from scratch at
-every phase with the task's 10-phase window, reaches the target in 67 % of the evaluation rooms and STOPS SHORT,
-touching nothing, in 22 %; longer windows move that (72 % at 20 phases, 79 % at 30), so the failures are local
-minima of the window's cost, not of the walk. Their cause is the distance term 2 wc log(|c - c*|^2 + 1): with the
-obstacle between the CoM and the target, every path around it first increases |c - c*|, so a window too short to
-get past the obstacle sees its minimum in front of it, held there by the obstacle's cost.
+Why a new version (measured, docs/aliengo.md "-v2"): naive MPC on v1, solved from scratch at every phase with
+the task's 10-phase window, reaches the target in 67 % of the evaluation rooms in 60-phase walks and stops short,
+touching nothing, in 22 %. Longer windows move that a little (79 % at 30 phases); what the walks' failures are,
+room by room (benchmarks.aliengo_reference_walker), is mostly the room outgrowing the walk and the target
+drifting into a wall, and in some rooms the obstacle standing in the straight way, where the distance term
+2 wc log(|c - c*|^2 + 1) only grows along every path around it. v2 takes on the last two; the walks grow
+to 120 phases for the first (an evaluation setting: the task's episode stays 10 phases).
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ from __future__ import annotations
 import dataclasses
 
 import jax
+import jax.numpy as jnp
 
 from cacto_envs.tasks.aliengo import lipm, room
 from cacto_envs.tasks.aliengo.planner import AlienGoPlannerMoving, PlanState
@@ -20,6 +23,19 @@ from cacto_envs.tasks.aliengo.planner import AlienGoPlannerMoving, PlanState
 #: The radius [m] of the disc around the obstacle's centre that v2's distance walks around: the keep-out
 #: radius of the CoM (the obstacle's 0.5 m plus the trunk's half-diagonal, 0.344 m), plus a 0.156 m margin.
 DETOUR_RADIUS = 1.0
+
+
+#: How far [m] inside the CoM's reachable box v2 keeps its target (``reachable_box``).
+TARGET_MARGIN = 0.05
+
+
+def reachable_box(walls, margin: float = 0.0) -> tuple[jax.Array, jax.Array]:
+    """(low [2], high [2]): the CoM positions whose trunk clears every wall's slab (walls x+, y+, x-, y- [4];
+    slabs of half-thickness room.WALL_HALF_THICKNESS, the trunk's half-length in x and half-width in y), shrunk by
+    ``margin``. Conservative: the wall shapes thin towards the room's corners; the box ignores that."""
+    half_length, half_width = lipm.BODY_CORNERS[0]
+    inset = jnp.asarray([half_length, half_width], walls.dtype) + room.WALL_HALF_THICKNESS + margin
+    return walls[2:4] + inset, walls[0:2] - inset
 
 
 def keep_out_radius() -> float:
@@ -30,10 +46,21 @@ def keep_out_radius() -> float:
 
 @dataclasses.dataclass(frozen=True)
 class AlienGoPlannerDetour(AlienGoPlannerMoving):
-    """CactoAlienGoPlanner-v2: CactoAlienGoPlanner-v1 whose distance term walks around the obstacle.
+    """CactoAlienGoPlanner-v2: CactoAlienGoPlanner-v1 whose target stays reachable and whose distance term walks
+    around the obstacle.
 
     Everything is v1's (state n = 23, observation 24, action 6, the LIPM map, the start distribution, the
-    10-phase episode, the weights, feasibility and the decisions of v0), except ONE term of the cost:
+    10-phase episode, the weights, feasibility and the decisions of v0), except two things.
+
+    1. The target stays reachable. v1's target moves straight on at its velocity (up to 0.1 m/s an axis), which
+       the 10-phase episode (5 s at most) allows, every wall being >= 1 m from c*; but a walk that needs more
+       phases (lateral walking is held near 0.25 m/s by the velocity barrier, and a room is up to 9 m across) sees
+       the target walk into a wall, where no trunk can reach it (naive MPC's "stopped short" rooms in 120-phase
+       walks on v2 without this, benchmarks/results/aliengo_reference_walker_*_target_unheld_cpu.json). In v2 the target moves as in
+       v1 but is held in the box of CoM positions whose trunk clears the walls' slabs, 0.05 m inside it
+       (``reachable_box``, ``move_target``): it slides along the wall instead. The start targets are inside that
+       box already (c* + U(+-0.25 m)^2, walls >= 1 m away; the box's inset is 0.61 m at most).
+    2. ONE term of the cost:
 
       2 wc log(|c - c*|^2 + 1)   becomes   2 wc log(g(c, c*, o)^2 + 1)
 
@@ -52,11 +79,18 @@ class AlienGoPlannerDetour(AlienGoPlannerMoving):
     radius (0.844 m: the obstacle's 0.5 m and the trunk's half-diagonal, ``keep_out_radius``) plus a margin of
     0.156 m, so that the path the term pulls along keeps clear of the obstacle for a tracker that drifts.
 
-    Version history: v2 -- v1 with the detour distance in the wc term.
+    Version history: v2 -- v1 with the detour distance in the wc term and a target held where the trunk can
+    reach it.
     """
 
     id: str = "CactoAlienGoPlanner-v2"
     detour_radius: float = DETOUR_RADIUS
+
+    def move_target(self, target, velocity, walls, duration):
+        """v1's straight motion, held inside the reachable box (``reachable_box``): the target slides along a
+        wall's keep-out line instead of moving into the wall."""
+        low, high = reachable_box(walls, TARGET_MARGIN)
+        return jnp.clip(target + velocity * duration, low, high)
 
     def target_distance_sq(self, s: PlanState) -> jax.Array:
         """g(c, c*, o)^2: the squared length of the shortest path to the target around the obstacle's disc."""
