@@ -57,9 +57,9 @@ class AlienGoPlannerDetour(AlienGoPlannerMoving):
        phases (lateral walking is held near 0.25 m/s by the velocity barrier, and a room is up to 9 m across) sees
        the target walk into a wall, where no trunk can reach it (naive MPC's "stopped short" rooms in 120-phase
        walks on v2 without this, benchmarks/results/aliengo_reference_walker_*_target_unheld_cpu.json). In v2 the
-       target moves as in v1 but is held in the box of CoM positions whose trunk clears the walls' slabs, 0.05 m inside it
-       (``reachable_box``, ``move_target``): it slides along the wall instead. The start targets are inside that
-       box already (c* + U(+-0.25 m)^2, walls >= 1 m away; the box's inset is 0.61 m at most).
+       target moves as in v1 but is held in the box of CoM positions whose trunk clears the walls' slabs, 0.05 m
+       inside it (``reachable_box``, ``move_target``): it slides along the wall instead. The start targets are
+       inside that box already (c* + U(+-0.25 m)^2, walls >= 1 m away; the box's inset is 0.61 m at most).
     2. ONE term of the cost:
 
       2 wc log(|c - c*|^2 + 1)   becomes   2 wc log(g(c, c*, o)^2 + 1)
