@@ -40,6 +40,13 @@ _gymnasium.register(
 )
 # The hierarchy (the planner's phases walked in MuJoCo by a tracking policy): also a plain Gymnasium id.
 _gymnasium.register(id="CactoAlienGo-v0", entry_point="cacto_envs.tasks.aliengo.hierarchy:AlienGoHierarchyEnv")
+# v1: planning with CactoAlienGoPlanner-v2 (the detour distance, a target held reachable) and 120 phases, which
+# the walks across a room need (docs/aliengo.md, "-v2")
+_gymnasium.register(
+    id="CactoAlienGo-v1",
+    entry_point="cacto_envs.tasks.aliengo.hierarchy:AlienGoHierarchyEnv",
+    kwargs={"planner_id": "CactoAlienGoPlanner-v2", "max_phases": 120},
+)
 
 __all__ = [
     "Task",

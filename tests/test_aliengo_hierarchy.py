@@ -208,6 +208,21 @@ def test_bad_input_is_a_clear_error():
         hierarchy.AlienGoHierarchyEnv(tracking_policy="runs/x")
     with pytest.raises(ValueError, match="max_phases"):
         hierarchy.HierarchyConfig(max_phases=0)
+    with pytest.raises(ValueError, match="planner_id"):
+        hierarchy.HierarchyConfig(planner_id="CactoAlienGoPlanner-v0")  # no moving target: another state layout
+
+
+def test_v1_plans_with_the_planner_v2_for_120_phases():
+    env = gymnasium.make("CactoAlienGo-v1").unwrapped
+    assert env.config.planner_id == "CactoAlienGoPlanner-v2" and env.config.max_phases == 120
+    assert env.task.id == "CactoAlienGoPlanner-v2" and env.observation_space.shape == (24,)
+    # the target moves as the planner moves it: held inside the reachable box near a wall
+    walls = np.asarray([1.2, 3.0, -2.0, -1.5])
+    held = np.asarray(env._move_target(np.asarray([0.5, 0.0]), np.asarray([0.1, 0.0]), walls, 5.0))
+    np.testing.assert_allclose(held, [1.2 - 0.25 - 0.31 - 0.05, 0.0], atol=1e-6)
+    v0 = gymnasium.make("CactoAlienGo-v0").unwrapped
+    assert v0.config.planner_id == hierarchy.PLANNER_ID and v0.config.max_phases == 60
+    np.testing.assert_allclose(v0._move_target(np.asarray([0.5, 0.0]), np.asarray([0.1, 0.0]), walls, 5.0), [1.0, 0.0])
 
 
 def test_gymnasium_checker_passes():

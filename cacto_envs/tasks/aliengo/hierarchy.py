@@ -1,5 +1,6 @@
 """CactoAlienGo-v0: the AlienGO hierarchy -- the step planner decides each contact phase, a tracking policy walks
-it in MuJoCo.
+it in MuJoCo. CactoAlienGo-v1: the same env planning with CactoAlienGoPlanner-v2 (its cost the reward, its target
+held reachable), truncated after 120 phases instead of 60.
 
 One env step is one contact phase of the trot. The ACTION is the step planner's (CactoAlienGoPlanner-v1's, or
 -v2's with ``HierarchyConfig.planner_id``: the same state and action, v2 another cost; its Gymnasium action:
@@ -227,6 +228,8 @@ class AlienGoHierarchyEnv(gymnasium.Env):
         has a ``bind`` method); None: a ``model_tracker.ModelTracker()``; ``stand_still``: zero actions.
       config: the hierarchy's settings.
       render_mode: None, "rgb_array" or "rgb_array_list".
+      planner_id, max_phases: replace these fields of ``config`` (how the registered ids set them: CactoAlienGo-v1
+        is ``planner_id="CactoAlienGoPlanner-v2", max_phases=120``).
     """
 
     metadata = {"render_modes": ["rgb_array", "rgb_array_list"], "render_fps": 25}
@@ -236,6 +239,8 @@ class AlienGoHierarchyEnv(gymnasium.Env):
         tracking_policy: TrackingPolicy | None = None,
         config: HierarchyConfig | None = None,
         render_mode: str | None = None,
+        planner_id: str | None = None,
+        max_phases: int | None = None,
     ):
         import cacto_envs
 
@@ -243,7 +248,9 @@ class AlienGoHierarchyEnv(gymnasium.Env):
             raise ValueError(f"render_mode must be one of {self.metadata['render_modes']} or None, got {render_mode!r}")
         if tracking_policy is not None and not callable(tracking_policy):
             raise TypeError(f"tracking_policy must be callable (obs -> action), got {type(tracking_policy).__name__}")
-        self.config = config = HierarchyConfig() if config is None else config
+        config = HierarchyConfig() if config is None else config
+        overrides = {k: v for k, v in (("planner_id", planner_id), ("max_phases", max_phases)) if v is not None}
+        self.config = config = dataclasses.replace(config, **overrides)
         self.render_mode = render_mode
         self.task = task = cacto_envs.make_task(config.planner_id)
         self.params = params = task.default_params()
