@@ -12,13 +12,17 @@ Two measurements (``cacto_algo.aliengo.model_tracker_eval``), the tracker
   exactly).
 * ``planner walks``: CactoAlienGo-v0 (planning with ``--planner``, v1 by default) on the planner's evaluation rooms
   (outcomes.evaluation_rooms, seed 1000 as benchmarks.aliengo_hierarchy, or ``--room-seed``), ``--phases`` phases
-  at most, each phase decided by the high-level controller
+  at most (``--velocity-source``: the planner state's CoM velocity after a phase, planned by default), each phase
+  decided by the high-level controller
   ``--controller``: "naive TO" (iLQR from the standing-still warm start on the planner's model, every phase; no
   learning, the default) or, with ``--planner-run``, the planner policy alone or the policy-warm-started TO.
   Touch-down errors against the planned footholds, success (the target reached with no collision and no fall),
   collisions, falls, the real-time factor of the whole loop.
 
-Writes benchmarks/results/aliengo_model_tracker_cpu.json (``--out``).
+``--video-rooms I J ...`` first walks those rooms, rendered, and writes each as a GIF named for its room and how it
+ended into ``--videos`` (benchmarks/results/plots/aliengo_model_tracker/, with videos.json: the command and the
+endings); ``--videos-only`` stops there. Writes
+benchmarks/results/aliengo_model_tracker_cpu.json (``--out``).
 """
 
 from __future__ import annotations
@@ -55,9 +59,20 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--controller", choices=CONTROLLERS, default=NAIVE_TO)
     parser.add_argument(
+        "--velocity-source",
+        choices=hierarchy.VELOCITY_SOURCES,
+        default=hierarchy.HierarchyConfig().velocity_source,
+        help="the planner state's CoM velocity after a phase (HierarchyConfig.velocity_source)",
+    )
+    parser.add_argument(
         "--planner", choices=hierarchy.PLANNER_IDS, default=hierarchy.PLANNER_ID, help="the hierarchy's planner task"
     )
     parser.add_argument("--planner-run", help="a CACTO run of the --planner task (for the policy controllers)")
+    parser.add_argument(
+        "--video-rooms", type=int, nargs="+", default=[], help="evaluation rooms to record as GIFs (--videos)"
+    )
+    parser.add_argument("--videos", default=str(RESULTS / "plots" / "aliengo_model_tracker"), help="their folder")
+    parser.add_argument("--videos-only", action="store_true", help="record --video-rooms, measure nothing")
     parser.add_argument("--out", default=str(RESULTS / "aliengo_model_tracker_cpu.json"))
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
@@ -70,9 +85,7 @@ def main(argv: list[str] | None = None) -> int:
     report = {
         "what": "the model-based trot tracker (convex MPC on the single rigid body + swing curves to the planned "
         "footholds; no learning) in MuJoCo, one core",
-        "command": " ".join(
-            ["python -m benchmarks.aliengo_model_tracker", *(argv if argv is not None else sys.argv[1:])]
-        ),
+        "command": _command(argv),
         "tracker_config": dataclasses.asdict(config),
     }
     if args.random_plans:
@@ -84,7 +97,9 @@ def main(argv: list[str] | None = None) -> int:
             report["random plans, planned footholds exactly (no corrections)"] = row
             print(json.dumps({"no corrections": _brief(row)}), flush=True)
     if args.rooms:
-        hierarchy_config = hierarchy.HierarchyConfig(max_phases=args.phases, planner_id=args.planner)
+        hierarchy_config = hierarchy.HierarchyConfig(
+            max_phases=args.phases, planner_id=args.planner, velocity_source=args.velocity_source
+        )
         env = hierarchy.AlienGoHierarchyEnv(tracking_policy=hierarchy.stand_still, config=hierarchy_config)  # task only
         task, params = env.task, env.params
         rooms = outcomes.evaluation_rooms(task, params, args.rooms, seed=args.room_seed)
@@ -99,6 +114,20 @@ def main(argv: list[str] | None = None) -> int:
                 parser.error(f"--planner-run trained {run.task_id}, not --planner {args.planner}")
             controller = high_level_controllers(task, params, run.policy())[args.controller]
         agent = env_controller(task, params, controller)
+        if args.video_rooms:
+            if not all(0 <= i < args.rooms for i in args.video_rooms):
+                parser.error(f"--video-rooms must be among the {args.rooms} rooms")
+            video_config = dataclasses.replace(hierarchy_config, size=(320, 240))
+            chosen = args.video_rooms
+            videos = model_tracker_eval.record_episodes(agent, rooms, chosen, video_config, args.videos, config)
+            print(json.dumps({"videos": videos}), flush=True)
+            write_json(
+                Path(args.videos) / "videos.json",
+                {"command": _command(argv), "eval_seed": args.room_seed, "videos": videos, "environment": provenance()},
+                indent=1,
+            )
+            if args.videos_only:
+                return 0
         walks = model_tracker_eval.hierarchy_walks(agent, rooms, hierarchy_config, config, progress)
         episodes_detail = _strip(walks.pop("_episodes"))
         report["planner walks"] = {
@@ -108,6 +137,7 @@ def main(argv: list[str] | None = None) -> int:
             "rooms": args.rooms,
             "phases": args.phases,
             "eval_seed": args.room_seed,
+            "velocity_source": args.velocity_source,
             **walks,
             "episodes_detail": episodes_detail,
         }
@@ -119,6 +149,10 @@ def main(argv: list[str] | None = None) -> int:
     }
     write_json(args.out, report, indent=1)
     return 0
+
+
+def _command(argv) -> str:
+    return " ".join(["python -m benchmarks.aliengo_model_tracker", *(argv if argv is not None else sys.argv[1:])])
 
 
 def _brief(row: dict) -> dict:

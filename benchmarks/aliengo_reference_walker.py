@@ -2,11 +2,13 @@
 fail.
 
     python -m benchmarks.aliengo_reference_walker [--task CactoAlienGoPlanner-v2] [--rooms 100] [--room-seed 1000]
-        [--walk-phases 120] [--walker "naive MPC=10,0" "reference walker=10,4"]
+        [--walk-phases 120] [--walker "naive MPC=10,0" "reference walker=10,4"] [--at-rest]
 
 Each walker is MPC on the planner's own LIPM (``cacto_algo.aliengo.walks.reference_walks``): iLQR at every phase
 with a planning window of H phases from the naive warm start (standing still) and K random-prefix explorations of
-it, the cheapest plan's first control applied ("NAME=H,K"; K = 0 is naive MPC). Every failed room is classified
+it, the cheapest plan's first control applied ("NAME=H,K"; K = 0 is naive MPC). ``--at-rest`` starts every room with
+the robot standing at rest (CoM velocity and offsets 0), as the hierarchy env CactoAlienGo starts it: the LIPM
+rate the hierarchy is compared with. Every failed room is classified
 (``outcomes.classify``: impassable, fell, collided, timed out, stopped short). The best of them is the reference
 walker, the ceiling a learned planner is scored against. Writes
 ``benchmarks/results/aliengo_reference_walker_<task>_s<seed>_cpu.json`` (``--out``).
@@ -50,6 +52,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--room-seed", type=int, default=outcomes.EVAL_SEED)
     parser.add_argument("--walk-phases", type=int, default=120)
     parser.add_argument("--walker", nargs="+", default=list(DEFAULT_WALKERS), help='"NAME=H,K", see above')
+    parser.add_argument("--at-rest", action="store_true", help="start at rest, as the hierarchy env does")
     parser.add_argument("--out", default=None)
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
@@ -61,7 +64,13 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(str(error))
     start = time.perf_counter()
     report = reference_walks(
-        args.task, walkers, args.rooms, args.walk_phases, seed=args.room_seed, progress=not args.no_progress
+        args.task,
+        walkers,
+        args.rooms,
+        args.walk_phases,
+        seed=args.room_seed,
+        progress=not args.no_progress,
+        at_rest=args.at_rest,
     )
     report["seconds"] = time.perf_counter() - start
     report["command"] = " ".join(
@@ -69,7 +78,8 @@ def main(argv: list[str] | None = None) -> int:
     )
     report["machine"] = {"platform": platform.platform(), "cpu_affinity": sorted(os.sched_getaffinity(0))}
     report["provenance"] = provenance()
-    out = Path(args.out or RESULTS / f"aliengo_reference_walker_{args.task}_s{args.room_seed}_cpu.json")
+    rest = "_at_rest" if args.at_rest else ""
+    out = Path(args.out or RESULTS / f"aliengo_reference_walker_{args.task}_s{args.room_seed}{rest}_cpu.json")
     write_json(out, report, indent=1)
     brief = {k: v for k, v in report.items() if isinstance(v, dict) and "classes" in v}
     print(json.dumps({k: {"success_rate": v["success_rate"], **v["classes"]} for k, v in brief.items()}))

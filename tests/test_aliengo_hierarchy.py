@@ -13,8 +13,8 @@ import pytest
 from gymnasium.utils.env_checker import check_env
 
 import cacto_envs
-from cacto_envs import mujoco_render
-from cacto_envs.tasks.aliengo import hierarchy, model_tracker, trot_plan
+from cacto_envs import functional, mujoco_render
+from cacto_envs.tasks.aliengo import hierarchy, model_tracker, outcomes, trot_plan
 
 TASK = cacto_envs.make_task(hierarchy.PLANNER_ID)
 PARAMS = TASK.default_params()
@@ -116,6 +116,8 @@ def test_reset_measures_the_standing_robot_as_the_planner_state():
     for name in ("obstacle", "walls", "target", "target_velocity", "obstacle_velocity"):
         np.testing.assert_allclose(getattr(s, name), getattr(s0, name), atol=1e-5, err_msg=name)
     assert float(s.k) == 0.0 and obs[-1] == 1.0  # even phase: FL + RR stand
+    # the LIPM walks that the hierarchy is compared with start from the same state (outcomes.at_rest)
+    np.testing.assert_allclose(obs[:-1], outcomes.at_rest(TASK, PARAMS, x0[None])[0], atol=1.5e-3)
     assert info["phase"] == 0 and not info["success"]
 
 
@@ -158,6 +160,29 @@ def test_standing_at_the_target_is_a_success():
     _, _, terminated, _, info = env.step(np.zeros(6, np.float32))
     assert terminated and info["success"] and info["reached"] and not info["collided"] and not info["fell"]
     assert info["distance"] < 0.15
+
+
+@pytest.mark.slow  # ~5 s: two envs' compiles and a phase each; the default run is near its 10-minute budget
+def test_the_planner_state_after_a_phase_has_the_planned_or_the_measured_velocity():
+    x0 = _quiet_room()
+    action = np.asarray([0.5, 0.0, 0.5, 0.0, 0.0, 0.0], np.float32)  # a step forward, dt = 0.375 s
+    velocities = {}
+    for source in hierarchy.VELOCITY_SOURCES:
+        env = hierarchy.AlienGoHierarchyEnv(tracking_policy=hierarchy.stand_still, velocity_source=source)
+        assert env.config.velocity_source == source
+        obs, _ = env.reset(seed=0, options={"planner_state": x0})
+        x = jnp.asarray(obs[:-1])
+        u = functional.action_to_control(TASK, PARAMS, jnp.asarray(action))
+        planned = np.asarray(TASK.split(TASK.dynamics(x, u, PARAMS), PARAMS).com_velocity)
+        obs, _, terminated, _, _ = env.step(action)
+        assert not terminated
+        s = TASK.split(jnp.asarray(obs[:-1]), PARAMS)
+        np.testing.assert_allclose(s.com, env.tracker.data.qpos[0:2], atol=1e-5)  # the position is measured
+        expected = planned if source == "planned" else env.tracker.data.qvel[0:2]
+        np.testing.assert_allclose(s.com_velocity, expected, atol=1e-5, err_msg=source)
+        velocities[source] = np.asarray(s.com_velocity)
+    # standing still, the trunk barely moves while the plan walks forward: the two sources differ
+    assert velocities["planned"][0] > 0.1 and abs(velocities["measured"][0]) < 0.05
 
 
 def test_the_tracking_policy_is_called_with_tracking_observations():
@@ -210,6 +235,8 @@ def test_bad_input_is_a_clear_error():
         hierarchy.HierarchyConfig(max_phases=0)
     with pytest.raises(ValueError, match="planner_id"):
         hierarchy.HierarchyConfig(planner_id="CactoAlienGoPlanner-v0")  # no moving target: another state layout
+    with pytest.raises(ValueError, match="velocity_source"):
+        hierarchy.HierarchyConfig(velocity_source="estimated")
 
 
 def test_v1_plans_with_the_planner_v2_for_120_phases():

@@ -129,3 +129,18 @@ def test_a_walk_that_holds_settled_rooms_keeps_them_where_they_settled():
     free, _ = outcomes.walk(task, params, rooms, push, 3)
     np.testing.assert_allclose(free[1], xs[1])  # as without holding
     assert not np.allclose(free[0, -1], rooms[0])
+
+
+def test_at_rest_zeroes_the_velocity_and_the_offsets_only():
+    task = cacto_envs.make_task(TASK)
+    params = task.default_params()
+    x0s = outcomes.evaluation_rooms(task, params, 4, seed=3)
+    rest = outcomes.at_rest(task, params, x0s)
+    assert rest.shape == x0s.shape
+    for x, r in zip(x0s, rest):
+        s, sr = task.split(jnp.asarray(x), params), task.split(jnp.asarray(r), params)
+        assert np.abs(np.asarray(s.com_velocity)).max() > 0  # the draws move: something to zero
+        for name in ("com_velocity", "front_offset", "rear_offset"):
+            np.testing.assert_array_equal(getattr(sr, name), 0.0, err_msg=name)
+        for name in ("com", "obstacle", "obstacle_velocity", "walls", "target", "target_velocity", "k"):
+            np.testing.assert_array_equal(getattr(sr, name), getattr(s, name), err_msg=name)

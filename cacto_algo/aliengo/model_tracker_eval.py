@@ -136,4 +136,39 @@ def hierarchy_walks(agent, rooms, config: hierarchy.HierarchyConfig, tracker_con
     }
 
 
-__all__ = ["QUANTILES", "error_summary", "hierarchy_walks", "random_plan_walks"]
+def ending(episode: dict) -> str:
+    """How a hierarchy episode ended, as a word: success, collided, fell or "timed out" (truncated)."""
+    if episode["success"]:
+        return "success"
+    return "collided" if episode["collided"] else "fell" if episode["fell"] else "timed out"
+
+
+def record_episodes(
+    agent, rooms, indices, config: hierarchy.HierarchyConfig, out_dir, tracker_config=None, fps_divisor: int = 4
+) -> list[dict]:
+    """Videos of hierarchy episodes: room ``rooms[i]`` for each i of ``indices`` walked as :func:`hierarchy_walks`
+    walks it (the same agent, config and tracker; rendered, ``config.size`` per view), every ``fps_divisor``-th
+    picture written to ``out_dir/room<i>_<ending>.gif`` (:func:`ending`, spaces as underscores).
+
+    Returns: per room its index, ending, phases and the file's name.
+    """
+    from pathlib import Path
+
+    out_dir = Path(out_dir)
+    env = hierarchy.AlienGoHierarchyEnv(
+        tracking_policy=model_tracker.ModelTracker(tracker_config), config=config, render_mode="rgb_array_list"
+    )
+    written = []
+    try:
+        for i in indices:
+            episode = episodes.run_episode(env, agent, rooms[i], record=True)
+            name = f"room{i}_{ending(episode).replace(' ', '_')}.gif"
+            fps = max(1, env.metadata["render_fps"] // fps_divisor)
+            hierarchy.write_video(out_dir / name, episode["_frames"][::fps_divisor], fps=fps)
+            written.append({"room": int(i), "ending": ending(episode), "phases": episode["phases"], "file": name})
+    finally:
+        env.close()
+    return written
+
+
+__all__ = ["QUANTILES", "ending", "error_summary", "hierarchy_walks", "random_plan_walks", "record_episodes"]

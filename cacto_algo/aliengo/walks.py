@@ -176,6 +176,7 @@ def reference_walks(
     phases: int = 120,
     seed: int = outcomes.EVAL_SEED,
     progress: bool = False,
+    at_rest: bool = False,
 ) -> dict:
     """Planners that need no learning, walked on ``rooms`` rooms of the task (seed ``seed``) until done, each
     failure classified (``outcomes.classify``).
@@ -186,9 +187,11 @@ def reference_walks(
         (H, K) the best of the naive warm start and K explorations of it at every phase (``MPCController``).
       rooms, phases, seed: the rooms (``outcomes.evaluation_rooms``) and the walks' length in phases.
       progress: a progress bar on stderr.
+      at_rest: start each room with the robot standing at rest (``outcomes.at_rest``: the CoM velocity and the
+        offsets 0), as the hierarchy env starts it, instead of the task's random velocity and offsets.
 
     Returns:
-      The report: task, rooms, eval_seed, walk_phases, tolerance_m, ilqr_max_iter, and per walker its window,
+      The report: task, rooms, eval_seed, walk_phases, at_rest, tolerance_m, ilqr_max_iter, and per walker its window,
       explorations, the outcome's summary (collision and fall rates counting what happens before a walk is over:
       the walks hold their settled rooms, ``outcomes.walk``), the count of each class, per_room_class,
       per_room_success and seconds; ``impassable_rooms`` (the rooms ``outcomes.passable`` rejects) and
@@ -197,7 +200,9 @@ def reference_walks(
     task = cacto_envs.make_task(task_id)
     params = task.default_params()
     x0s = outcomes.evaluation_rooms(task, params, rooms, seed=seed)
-    report = {"task": task.id, "rooms": rooms, "eval_seed": seed, "walk_phases": phases}
+    if at_rest:
+        x0s = outcomes.at_rest(task, params, x0s)
+    report = {"task": task.id, "rooms": rooms, "eval_seed": seed, "walk_phases": phases, "at_rest": at_rest}
     report["tolerance_m"] = outcomes.TOLERANCE
     successes = {}
     for name, (horizon, explore) in walkers.items():

@@ -12,7 +12,15 @@ duration rounded to control steps (0.02 s). Meanwhile the target and the obstacl
 velocities, in real time (the target as the planner task moves it, ``move_target``: v2 keeps it reachable).
 
 OBSERVATION (24, float32): the planner's observation of the MEASURED state (``measured_state``):
-  * CoM c := the trunk origin's xy (the plan's "base", see trot_plan), c' := its world xy velocity;
+  * CoM c := the trunk origin's xy (the plan's "base", see trot_plan); its velocity c' := by default
+    (``HierarchyConfig.velocity_source="planned"``) the LIPM's velocity at the end of the phase just walked, the
+    velocity of the reference the tracker followed, or ("measured") the trunk's measured world xy velocity. The
+    default is a measured decision: the LIPM is unstable and its CoP bounded by the offsets, so the measured
+    velocity's deviations (0.1-0.4 m/s at phase ends, from the trot's sway about the reference) fed back into it
+    made naive MPC plans run away (CoM speeds of 2 m/s, the controls saturated) and hit walls: 34 of 100
+    evaluation rooms collided with "measured", where the tracker was within 2 cm of its reference at the hit
+    (docs/aliengo.md). The robot has the authority the LIPM lacks to absorb the velocity error; the position is
+    fed back, so errors do not accumulate;
   * the offsets of the pair that stands in the coming phase, from where its feet are: the inverse of
     trot_plan.from_lipm's foothold map (foot = c + shoulder - offset, moved outward by trot_plan.LATERAL_SHIFT);
   * the obstacle, the walls, the target and the two velocities; the distances recomputed;
@@ -73,6 +81,8 @@ PLANNER_ID = "CactoAlienGoPlanner-v1"
 PLANNER_IDS = ("CactoAlienGoPlanner-v1", "CactoAlienGoPlanner-v2")
 #: Legs (robot.LEGS indices: FR 0, FL 1, RR 2, RL 3) of the (front, rear) stance feet in even and odd phases.
 STANCE_LEGS = {0: (1, 2), 1: (0, 3)}
+#: Where the CoM velocity of the planner's state comes from after a phase (``HierarchyConfig.velocity_source``).
+VELOCITY_SOURCES = ("planned", "measured")
 
 TrackingPolicy = Callable[[np.ndarray], Any]
 
@@ -102,6 +112,10 @@ class HierarchyConfig:
         following the trunk), side by side.
       planner_id: the planner task whose state, action, start rooms and cost (the reward) the env uses, one of
         ``PLANNER_IDS``.
+      velocity_source: the CoM velocity c' of the planner's state after each phase (module docstring,
+        OBSERVATION): "planned", the LIPM's velocity at the end of the phase just walked (the velocity of the
+        reference the tracker followed), or "measured", the trunk's measured world velocity. The position, the
+        offsets and the room are measured either way; at reset c' is 0 (the robot stands at rest).
     """
 
     max_phases: int = 60
@@ -111,10 +125,13 @@ class HierarchyConfig:
     render_every: int = 2
     size: tuple[int, int] = (480, 360)
     planner_id: str = PLANNER_ID
+    velocity_source: str = "planned"
 
     def __post_init__(self):
         if self.planner_id not in PLANNER_IDS:
             raise ValueError(f"planner_id must be one of {PLANNER_IDS}, got {self.planner_id!r}")
+        if self.velocity_source not in VELOCITY_SOURCES:
+            raise ValueError(f"velocity_source must be one of {VELOCITY_SOURCES}, got {self.velocity_source!r}")
         if self.max_phases < 1 or self.render_every < 1:
             raise ValueError(
                 f"max_phases and render_every must be positive, got {self.max_phases}, {self.render_every}"
@@ -228,8 +245,8 @@ class AlienGoHierarchyEnv(gymnasium.Env):
         has a ``bind`` method); None: a ``model_tracker.ModelTracker()``; ``stand_still``: zero actions.
       config: the hierarchy's settings.
       render_mode: None, "rgb_array" or "rgb_array_list".
-      planner_id, max_phases: replace these fields of ``config`` (how the registered ids set them: CactoAlienGo-v1
-        is ``planner_id="CactoAlienGoPlanner-v2", max_phases=120``).
+      planner_id, max_phases, velocity_source: replace these fields of ``config`` (how the registered ids set
+        them: CactoAlienGo-v1 is ``planner_id="CactoAlienGoPlanner-v2", max_phases=120``).
     """
 
     metadata = {"render_modes": ["rgb_array", "rgb_array_list"], "render_fps": 25}
@@ -241,6 +258,7 @@ class AlienGoHierarchyEnv(gymnasium.Env):
         render_mode: str | None = None,
         planner_id: str | None = None,
         max_phases: int | None = None,
+        velocity_source: str | None = None,
     ):
         import cacto_envs
 
@@ -249,7 +267,8 @@ class AlienGoHierarchyEnv(gymnasium.Env):
         if tracking_policy is not None and not callable(tracking_policy):
             raise TypeError(f"tracking_policy must be callable (obs -> action), got {type(tracking_policy).__name__}")
         config = HierarchyConfig() if config is None else config
-        overrides = {k: v for k, v in (("planner_id", planner_id), ("max_phases", max_phases)) if v is not None}
+        fields = (("planner_id", planner_id), ("max_phases", max_phases), ("velocity_source", velocity_source))
+        overrides = {k: v for k, v in fields if v is not None}
         self.config = config = dataclasses.replace(config, **overrides)
         self.render_mode = render_mode
         self.task = task = cacto_envs.make_task(config.planner_id)
@@ -287,9 +306,14 @@ class AlienGoHierarchyEnv(gymnasium.Env):
     def _feet_xy(self) -> np.ndarray:
         return self.tracker.data.site_xpos[self.tracker.ids.foot_sites, :2].copy()
 
-    def _measured(self) -> np.ndarray:
+    def _measured(self, planned_velocity: np.ndarray | None = None) -> np.ndarray:
+        """The planner state of the robot now; its CoM velocity ``planned_velocity`` where given and the config's
+        ``velocity_source`` is "planned", else the trunk's measured one."""
         data = self.tracker.data
-        x = self._measure(data.qpos[0:2].copy(), data.qvel[0:2].copy(), self._feet_xy(), self.scene, self.phase % 2)
+        velocity = data.qvel[0:2].copy()
+        if planned_velocity is not None and self.config.velocity_source == "planned":
+            velocity = np.asarray(planned_velocity, np.float64)
+        x = self._measure(data.qpos[0:2].copy(), velocity, self._feet_xy(), self.scene, self.phase % 2)
         return np.asarray(x, np.float64)
 
     # ---- Gymnasium ----------------------------------------------------------------------------------------
@@ -380,7 +404,8 @@ class AlienGoHierarchyEnv(gymnasium.Env):
         self.scene = scene
         self.phase += 1
         self.trail.append(self.tracker.data.qpos[0:2].copy())
-        self.state = np.nan_to_num(self._measured())  # (a diverged state: zeros, and the episode ends)
+        # (a diverged state: zeros, and the episode ends)
+        self.state = np.nan_to_num(self._measured(np.asarray(plan.base_velocity[1], np.float64)))
         base = self.tracker.data.qpos[0:2]
         distance = float(np.linalg.norm(base - scene.target))
         reached = not (fell or collided) and distance <= self.config.tolerance

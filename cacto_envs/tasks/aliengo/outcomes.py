@@ -46,6 +46,21 @@ def evaluation_rooms(task, params, n: int = EVAL_ROOMS, seed: int = EVAL_SEED) -
     return np.asarray(jax.vmap(lambda k: task.sample_initial_state(k, params))(keys))
 
 
+def at_rest(task, params, x0s) -> np.ndarray:
+    """The start states x0s [B, n] with the robot standing at rest where they put it, as the hierarchy env resets
+    (``hierarchy.AlienGoHierarchyEnv.reset``): the CoM velocity and the four offsets 0 (the home pose's feet; the
+    env measures them within 1.5 mm of 0), everything else (the CoM, the room, the target, the velocities of the
+    target and the obstacle, k) kept."""
+    x0s = jnp.asarray(x0s)
+
+    def one(x):
+        s = task.split(x, params)
+        zero = jnp.zeros(2, x.dtype)
+        return task.join(s._replace(com_velocity=zero, front_offset=zero, rear_offset=zero))
+
+    return np.asarray(jax.vmap(one)(x0s))
+
+
 def phase_path(task, params, x: jax.Array, u: jax.Array, samples: int = PATH_SAMPLES):
     """The CoM [S, 2] and obstacle [S, 2] at S evenly spaced instants of the phase from x under u (its end
     included, its start not)."""
