@@ -56,3 +56,32 @@ def test_record_episodes_writes_one_gif_per_room_named_for_its_ending(tmp_path):
     assert written == [{"room": 0, "ending": "timed out", "phases": 2, "file": "room0_timed_out.gif"}]
     assert (tmp_path / "room0_timed_out.gif").stat().st_size > 0
     json.dumps(written)  # (what the benchmark writes)
+
+
+@pytest.mark.slow  # ~15 s: the tracker's start and two phases; the default run is near its 10-minute budget
+def test_phase_drift_records_every_phase_against_the_lipm():
+    from benchmarks.aliengo_phase_drift import drift_episode
+
+    env = hierarchy.AlienGoHierarchyEnv(config=hierarchy.HierarchyConfig(max_phases=2))
+    task, params = env.task, env.params
+    s = task.split(task.sample_initial_state(jax.random.PRNGKey(0), params), params)
+    zero = jnp.zeros(2)
+    x0 = task.join(
+        s._replace(
+            com=zero,
+            com_velocity=zero,
+            walls=jnp.asarray([5.0, 5.0, -5.0, -5.0]),
+            obstacle=jnp.asarray([-3.0, 3.0]),
+            obstacle_velocity=zero,
+            target=jnp.asarray([3.0, 0.0]),
+            target_velocity=zero,
+        )
+    )
+    # a small step forward each phase (physical controls: offsets 0.05 m, dt 0.375 s)
+    episode = drift_episode(env, lambda xs: jnp.asarray([[0.05, 0.0, 0.05, 0.0, 0.0, 0.0]]), np.asarray(x0))
+    assert episode["ending"] == "timed out" and episode["phases"] == len(episode["per_phase"]) == 2
+    for phase in episode["per_phase"]:
+        assert phase["saturated"] == 0
+        assert 0.0 <= phase["tracking_error"] < 0.05  # the tracker follows its reference within centimetres
+        assert 0.0 <= phase["com_error"] < 0.1 and np.isfinite(phase["velocity_error"])
+    assert env.tracker.step.__name__ == "step"  # the recording hook is removed again

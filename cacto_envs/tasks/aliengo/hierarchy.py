@@ -16,11 +16,11 @@ OBSERVATION (24, float32): the planner's observation of the MEASURED state (``me
     (``HierarchyConfig.velocity_source="planned"``) the LIPM's velocity at the end of the phase just walked, the
     velocity of the reference the tracker followed, or ("measured") the trunk's measured world xy velocity. The
     default is a measured decision: the LIPM is unstable and its CoP bounded by the offsets, so the measured
-    velocity's deviations (0.1-0.4 m/s at phase ends, from the trot's sway about the reference) fed back into it
-    made naive MPC plans run away (CoM speeds of 2 m/s, the controls saturated) and hit walls: 34 of 100
-    evaluation rooms collided with "measured", where the tracker was within 2 cm of its reference at the hit
-    (docs/aliengo.md). The robot has the authority the LIPM lacks to absorb the velocity error; the position is
-    fed back, so errors do not accumulate;
+    velocity's deviations from the LIPM's (0.1-0.7 m/s at phase ends) fed back into it made naive MPC plans run
+    away (planned CoM speeds up to 3.2 m/s against the 0.7 m/s barrier, the controls saturated) while the
+    tracker stayed within 7 cm of its reference: with "measured", 34 of the 100 evaluation rooms collided, with
+    "planned" 5 (docs/aliengo.md, benchmarks.aliengo_phase_drift). The robot has the authority the LIPM lacks to
+    absorb the velocity error; the position is fed back, so errors do not accumulate;
   * the offsets of the pair that stands in the coming phase, from where its feet are: the inverse of
     trot_plan.from_lipm's foothold map (foot = c + shoulder - offset, moved outward by trot_plan.LATERAL_SHIFT);
   * the obstacle, the walls, the target and the two velocities; the distances recomputed;
