@@ -165,24 +165,25 @@ def test_standing_at_the_target_is_a_success():
 @pytest.mark.slow  # ~5 s: two envs' compiles and a phase each; the default run is near its 10-minute budget
 def test_the_planner_state_after_a_phase_has_the_planned_or_the_measured_velocity():
     x0 = _quiet_room()
-    action = np.asarray([0.5, 0.0, 0.5, 0.0, 0.0, 0.0], np.float32)  # a step forward, dt = 0.375 s
+    action = np.asarray([0.5, 0.0, 0.5, 0.0, 0.0, 0.0], np.float32)  # offsets of 0.05 m, dt = 0.375 s
     velocities = {}
     for source in hierarchy.VELOCITY_SOURCES:
         env = hierarchy.AlienGoHierarchyEnv(tracking_policy=hierarchy.stand_still, velocity_source=source)
         assert env.config.velocity_source == source
         obs, _ = env.reset(seed=0, options={"planner_state": x0})
-        x = jnp.asarray(obs[:-1])
         u = functional.action_to_control(TASK, PARAMS, jnp.asarray(action))
-        planned = np.asarray(TASK.split(TASK.dynamics(x, u, PARAMS), PARAMS).com_velocity)
-        obs, _, terminated, _, _ = env.step(action)
-        assert not terminated
+        for _ in range(2):  # (in the first phase the pair that stands is at the home pose: the CoM stays)
+            x = jnp.asarray(obs[:-1])
+            planned = np.asarray(TASK.split(TASK.dynamics(x, u, PARAMS), PARAMS).com_velocity)
+            obs, _, terminated, _, _ = env.step(action)
+            assert not terminated
         s = TASK.split(jnp.asarray(obs[:-1]), PARAMS)
         np.testing.assert_allclose(s.com, env.tracker.data.qpos[0:2], atol=1e-5)  # the position is measured
         expected = planned if source == "planned" else env.tracker.data.qvel[0:2]
         np.testing.assert_allclose(s.com_velocity, expected, atol=1e-5, err_msg=source)
         velocities[source] = np.asarray(s.com_velocity)
-    # standing still, the trunk barely moves while the plan walks forward: the two sources differ
-    assert velocities["planned"][0] > 0.1 and abs(velocities["measured"][0]) < 0.05
+    # standing still, the trunk barely moves while the plan's second phase walks forward: the two sources differ
+    assert abs(velocities["planned"][0]) > 0.1 and abs(velocities["measured"][0]) < 0.05
 
 
 def test_the_tracking_policy_is_called_with_tracking_observations():
