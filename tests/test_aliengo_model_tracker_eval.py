@@ -15,6 +15,23 @@ from cacto_envs import mujoco_render
 from cacto_envs.tasks.aliengo import hierarchy
 
 
+def _quiet_room(task, params):
+    """A planner state at rest in a 10 m room, the target 3 m ahead, the obstacle out of the way, nothing moving."""
+    s = task.split(task.sample_initial_state(jax.random.PRNGKey(0), params), params)
+    zero = jnp.zeros(2)
+    return task.join(
+        s._replace(
+            com=zero,
+            com_velocity=zero,
+            walls=jnp.asarray([5.0, 5.0, -5.0, -5.0]),
+            obstacle=jnp.asarray([-3.0, 3.0]),
+            obstacle_velocity=zero,
+            target=jnp.asarray([3.0, 0.0]),
+            target_velocity=zero,
+        )
+    )
+
+
 @pytest.mark.parametrize(
     ("flags", "word"),
     [
@@ -36,19 +53,7 @@ def test_record_episodes_writes_one_gif_per_room_named_for_its_ending(tmp_path):
         pytest.skip(f"no headless OpenGL backend here: {err}")
     task = cacto_envs.make_task(hierarchy.PLANNER_ID)
     params = task.default_params()
-    s = task.split(task.sample_initial_state(jax.random.PRNGKey(0), params), params)
-    zero = jnp.zeros(2)
-    room = task.join(
-        s._replace(
-            com=zero,
-            com_velocity=zero,
-            walls=jnp.asarray([5.0, 5.0, -5.0, -5.0]),
-            obstacle=jnp.asarray([-3.0, 3.0]),
-            obstacle_velocity=zero,
-            target=jnp.asarray([3.0, 0.0]),
-            target_velocity=zero,
-        )
-    )
+    room = _quiet_room(task, params)
     config = hierarchy.HierarchyConfig(max_phases=2, size=(64, 48))
     written = model_tracker_eval.record_episodes(
         lambda obs: np.zeros(6, np.float32), np.asarray(room)[None], [0], config, tmp_path, fps_divisor=2
@@ -64,19 +69,7 @@ def test_phase_drift_records_every_phase_against_the_lipm():
 
     env = hierarchy.AlienGoHierarchyEnv(config=hierarchy.HierarchyConfig(max_phases=2))
     task, params = env.task, env.params
-    s = task.split(task.sample_initial_state(jax.random.PRNGKey(0), params), params)
-    zero = jnp.zeros(2)
-    x0 = task.join(
-        s._replace(
-            com=zero,
-            com_velocity=zero,
-            walls=jnp.asarray([5.0, 5.0, -5.0, -5.0]),
-            obstacle=jnp.asarray([-3.0, 3.0]),
-            obstacle_velocity=zero,
-            target=jnp.asarray([3.0, 0.0]),
-            target_velocity=zero,
-        )
-    )
+    x0 = _quiet_room(task, params)
     # a small step forward each phase (physical controls: offsets 0.05 m, dt 0.375 s)
     episode = drift_episode(env, lambda xs: jnp.asarray([[0.05, 0.0, 0.05, 0.0, 0.0, 0.0]]), np.asarray(x0))
     assert episode["ending"] == "timed out" and episode["phases"] == len(episode["per_phase"]) == 2
