@@ -73,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
     )
     parser.add_argument("--videos", default=str(RESULTS / "plots" / "aliengo_model_tracker"), help="their folder")
     parser.add_argument("--videos-only", action="store_true", help="record --video-rooms, measure nothing")
+    parser.add_argument("--video-frame-every", type=int, default=8, help="keep every K-th picture (the GIF's size)")
     parser.add_argument("--out", default=str(RESULTS / "aliengo_model_tracker_cpu.json"))
     parser.add_argument("--no-progress", action="store_true")
     args = parser.parse_args(argv)
@@ -117,9 +118,13 @@ def main(argv: list[str] | None = None) -> int:
         if args.video_rooms:
             if not all(0 <= i < args.rooms for i in args.video_rooms):
                 parser.error(f"--video-rooms must be among the {args.rooms} rooms")
+            if args.video_frame_every < 1:
+                parser.error("--video-frame-every must be positive")
             video_config = dataclasses.replace(hierarchy_config, size=(320, 240))
             chosen = args.video_rooms
-            videos = model_tracker_eval.record_episodes(agent, rooms, chosen, video_config, args.videos, config)
+            videos = model_tracker_eval.record_episodes(
+                agent, rooms, chosen, video_config, args.videos, config, fps_divisor=args.video_frame_every
+            )
             print(json.dumps({"videos": videos}), flush=True)
             write_json(
                 Path(args.videos) / "videos.json",

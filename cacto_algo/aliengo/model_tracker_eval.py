@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import sys
 import time
+from pathlib import Path
 
 import numpy as np
 from tqdm import tqdm
@@ -152,8 +153,6 @@ def record_episodes(
 
     Returns: per room its index, ending, phases and the file's name.
     """
-    from pathlib import Path
-
     out_dir = Path(out_dir)
     env = hierarchy.AlienGoHierarchyEnv(
         tracking_policy=model_tracker.ModelTracker(tracker_config), config=config, render_mode="rgb_array_list"
