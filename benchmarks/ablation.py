@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -168,8 +169,16 @@ DIAGNOSTICS = (
 )
 
 
-def _cell_path(task_id: str, variant: str, seed: int, minutes: float) -> Path:
-    return CELLS / f"{task_id}-{variant}-s{seed}-{minutes:g}min.json"
+def budget_key(minutes: float, label: str | None = None) -> str:
+    """The name of a budget in file names: "5min", or "5min-<label>" for a labelled set of cells (``--label``: the
+    cells of one session's machine, compared with each other only, apart from the unlabelled ones)."""
+    if label is not None and not re.fullmatch(r"[A-Za-z0-9.]+", label):
+        raise ValueError(f"a label is letters, digits and dots, got {label!r}")
+    return f"{minutes:g}min" + (f"-{label}" if label else "")
+
+
+def _cell_path(task_id: str, variant: str, seed: int, minutes: float, label: str | None = None) -> Path:
+    return CELLS / f"{task_id}-{variant}-s{seed}-{budget_key(minutes, label)}.json"
 
 
 def third_party_copy(task_id: str):
@@ -185,7 +194,7 @@ def third_party_copy(task_id: str):
     return copy
 
 
-def run_cell(task_id: str, variant: str, seed: int, minutes: float) -> dict:
+def run_cell(task_id: str, variant: str, seed: int, minutes: float, label: str | None = None) -> dict:
     """One training run of a variant, with its curve, diagnostics and final scores (newest and best actor)."""
     import dataclasses
 
@@ -207,7 +216,7 @@ def run_cell(task_id: str, variant: str, seed: int, minutes: float) -> dict:
         if "td_n" in overrides:
             overrides["td_n"] = min(overrides["td_n"], task.horizon)
         config = CactoConfig.for_task(task_id, max_minutes=minutes, **overrides)
-    run_dir = Path("out/ablation/runs") / f"{task_id}-{variant}-s{seed}-{minutes:g}min"
+    run_dir = Path("out/ablation/runs") / f"{task_id}-{variant}-s{seed}-{budget_key(minutes, label)}"
     # an interrupted cell (or a longer budget's copy of a shorter cell's run directory) resumes where it stopped
     result = training.train(trained, config, seed=seed, run_dir=run_dir, resume=True, progress=False)
     evalset = training.evaluation_set(task, params)
@@ -239,19 +248,20 @@ def run_cell(task_id: str, variant: str, seed: int, minutes: float) -> dict:
     }
 
 
-def stopped_cells(task_id: str, minutes: float) -> list[dict]:
+def stopped_cells(task_id: str, minutes: float, label: str | None = None) -> list[dict]:
     """The cells of ``task_id`` and budget ``minutes`` whose run directory exists but which never finished (stopped
     by hand once their curve had shown enough, or still running): per cell its variant, seed, the resolved
     config and every iteration's evaluation and diagnostics so far, read from the run directory's metrics.jsonl.
     They are reported apart from the finished cells (``"stopped"`` in the results file) and never summarized with
     them: their budgets were not spent. Continue one with the same ``--variants/--seeds/--minutes`` command."""
     out = []
-    for run_dir in sorted(Path("out/ablation/runs").glob(f"{task_id}-*-s*-{minutes:g}min")):
-        stem = run_dir.name[len(task_id) + 1 : -len(f"-{minutes:g}min")]
+    budget = budget_key(minutes, label)
+    for run_dir in sorted(Path("out/ablation/runs").glob(f"{task_id}-*-s*-{budget}")):
+        stem = run_dir.name[len(task_id) + 1 : -len(f"-{budget}")]
         variant, _, seed = stem.rpartition("-s")
         if variant not in VARIANTS and variant not in ROW_VARIANTS:
             continue
-        if _cell_path(task_id, variant, int(seed), minutes).exists() or not (run_dir / "metrics.jsonl").exists():
+        if _cell_path(task_id, variant, int(seed), minutes, label).exists() or not (run_dir / "metrics.jsonl").exists():
             continue
         metrics = [json.loads(line) for line in (run_dir / "metrics.jsonl").read_text().splitlines() if line]
         config = json.loads((run_dir / "config.json").read_text()) if (run_dir / "config.json").exists() else None
@@ -309,6 +319,13 @@ def main(argv=None) -> int:
         action="store_true",
         help="only rewrite the results file, with the stopped cells' curves so far (run no cell)",
     )
+    parser.add_argument(
+        "--label",
+        default=None,
+        help="a set of cells apart from the unlabelled ones (letters, digits, dots): its own cells, run directories "
+        "and results file ablation_<task>_<minutes>min-<label>_cpu.json, e.g. one session's baseline and variants "
+        "measured side by side on the same machine",
+    )
     parser.add_argument("--cell", nargs=3, metavar=("TASK", "VARIANT", "SEED"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)
     import importlib
@@ -318,14 +335,18 @@ def main(argv=None) -> int:
     if args.cell:  # the subprocess of one cell
         task_id, variant, seed = args.cell[0], args.cell[1], int(args.cell[2])
         cells.write_json(
-            _cell_path(task_id, variant, seed, args.minutes), run_cell(task_id, variant, seed, args.minutes)
+            _cell_path(task_id, variant, seed, args.minutes, args.label),
+            run_cell(task_id, variant, seed, args.minutes, args.label),
         )
         return 0
+    budget = budget_key(args.minutes, args.label)
     done = []
     for seed in args.seeds if not args.stopped else ():
         for variant in args.variants:
-            path = _cell_path(args.task, variant, seed, args.minutes)
+            path = _cell_path(args.task, variant, seed, args.minutes, args.label)
             argv_cell = ["--cell", args.task, variant, str(seed), "--minutes", str(args.minutes)]
+            if args.label:
+                argv_cell += ["--label", args.label]
             if args.imports:
                 argv_cell += ["--import", *args.imports]
             cell = cells.run_isolated(path, "benchmarks.ablation", argv_cell, tuple(args.cores) if args.cores else None)
@@ -336,11 +357,11 @@ def main(argv=None) -> int:
                 file=sys.stderr,
             )
             # every stored cell of this task and budget (parallel invocations on other cores add theirs)
-            done = [json.loads(p.read_text()) for p in sorted(CELLS.glob(f"{args.task}-*-{args.minutes:g}min.json"))]
-            _write_results(args.task, args.minutes, done)
+            done = [json.loads(p.read_text()) for p in sorted(CELLS.glob(f"{args.task}-*-{budget}.json"))]
+            _write_results(args.task, args.minutes, done, args.label)
     if args.stopped:
-        done = [json.loads(p.read_text()) for p in sorted(CELLS.glob(f"{args.task}-*-{args.minutes:g}min.json"))]
-        _write_results(args.task, args.minutes, done)
+        done = [json.loads(p.read_text()) for p in sorted(CELLS.glob(f"{args.task}-*-{budget}.json"))]
+        _write_results(args.task, args.minutes, done, args.label)
     print(json.dumps(summary(done), indent=1))
     return 0
 
@@ -353,23 +374,24 @@ def merge_cells(previous: list[dict], new: list[dict]) -> list[dict]:
     return [merged[k] for k in sorted(merged)]
 
 
-def _write_results(task_id: str, minutes: float, done: list[dict]) -> None:
-    """benchmarks/results/ablation_<task>_<minutes>min_cpu.json: the finished cells, their summary, the task's
+def _write_results(task_id: str, minutes: float, done: list[dict], label: str | None = None) -> None:
+    """benchmarks/results/ablation_<task>_<minutes>min[-<label>]_cpu.json: the finished cells, their summary, the task's
     rows, and the stopped cells (:func:`stopped_cells`).
 
     The cells already in the file (the committed ones, run in other sessions whose ``out/`` is gone) are kept,
     those of this machine's ``out/`` replacing theirs of the same variant and seed (:func:`merge_cells`); a stopped
     cell of the file is kept unless that variant and seed has finished or is stopped here too."""
-    path = RESULTS / f"ablation_{task_id}_{minutes:g}min_cpu.json"
+    path = RESULTS / f"ablation_{task_id}_{budget_key(minutes, label)}_cpu.json"
     previous = json.loads(path.read_text()) if path.exists() else {}
     done = merge_cells(previous.get("cells") or [], done)
     finished = {(c["variant"], c["seed"]) for c in done}
-    stopped = merge_cells(previous.get("stopped") or [], stopped_cells(task_id, minutes))
+    stopped = merge_cells(previous.get("stopped") or [], stopped_cells(task_id, minutes, label))
     stopped = [c for c in stopped if (c["variant"], c["seed"]) not in finished]
     out = {
         "benchmark": "ablation",
         "task": task_id,
         "minutes": minutes,
+        "label": label,
         "summary": summary(done),
         "rows": done[0]["rows"] if done else None,
         "cells": done,

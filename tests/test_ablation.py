@@ -99,3 +99,29 @@ def test_results_keep_the_committed_cells_that_this_machine_did_not_run(tmp_path
     ]
     assert out["summary"]["a"]["seeds"] == [0, 1, 2] and out["summary"]["a"]["final_best_basin_rate"]["median"] == 0.5
     assert [(c["variant"], c["seed"]) for c in out["stopped"]] == [("b", 0)]
+
+
+def test_a_label_keeps_its_cells_and_results_apart_from_the_unlabelled_ones(tmp_path, monkeypatch):
+    import json
+
+    monkeypatch.chdir(tmp_path)
+    monkeypatch.setattr(ablation, "RESULTS", tmp_path)
+    assert ablation.budget_key(5.0) == "5min" and ablation.budget_key(5.0, "dec24") == "5min-dec24"
+    with pytest.raises(ValueError, match="label"):
+        ablation.budget_key(5.0, "a/b")
+    assert ablation._cell_path("T-v0", "rest", 1, 5.0, "dec24").name == "T-v0-rest-s1-5min-dec24.json"
+    runs = tmp_path / "out/ablation/runs"
+    row = {"iteration": 0, "updates": 1000, "to_problems": 10, "wall_seconds": 5.0, "to_success_rate": 1.0}
+    evaluation = {"policy": {"mean_cost": -1.0, "best_basin_rate": 0.25, "gap_closed": 0.5}}
+    for name in ("T-v0-rest-s1-5min", "T-v0-rest-s2-5min-dec24"):
+        (runs / name).mkdir(parents=True)
+        (runs / name / "metrics.jsonl").write_text(json.dumps({**row, "eval": evaluation}) + "\n")
+    assert [c["seed"] for c in ablation.stopped_cells("T-v0", 5.0)] == [1]
+    assert [c["seed"] for c in ablation.stopped_cells("T-v0", 5.0, "dec24")] == [2]
+    score = {"best_basin_rate": 0.5, "gap_closed": 0.5, "mean_cost": -0.5}
+    ablation._write_results(
+        "T-v0", 5.0, [{"variant": "a", "seed": 0, "final": score, "best": score, "rows": {}}], "dec24"
+    )
+    out = json.loads((tmp_path / "ablation_T-v0_5min-dec24_cpu.json").read_text())
+    assert out["label"] == "dec24" and [c["seed"] for c in out["cells"]] == [0]
+    assert [c["seed"] for c in out["stopped"]] == [2] and not (tmp_path / "ablation_T-v0_5min_cpu.json").exists()
