@@ -95,6 +95,10 @@ VARIANTS: dict[str, dict] = {
     # the same, its updates bounded by the 60 minutes alone (the car spends its 200 000 in 43-44): continues a
     # rest-bb-uniform-explore run directory copied to its name
     "rest-bb-uniform-explore-long": {**REST_BB_UNIFORM_EXPLORE, "total_updates": 1_000_000},
+    # rest-bb-uniform-explore with the explorations drawn from the task's held constants and two-phase pushes
+    # (multistart: "families") instead of random prefixes: the manipulator's random prefixes stay near the naive
+    # basin (its random-smooth family closes -37 % of the naive-to-best gap, its two-phase family 75 %)
+    "rest-bb-uniform-families": {**REST_BB_UNIFORM_EXPLORE, "to_explore_kind": "families"},
     # the point mass's row with 8 explorations in the later phases (the first, naive phase alone: 8 more solves of
     # each of its 300 problems would take most of a 5-minute run); no compaction (its compile per batch size)
     "explore-later": {"to_explore": 8, "to_explore_first": False},

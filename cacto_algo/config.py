@@ -120,6 +120,8 @@ DEFAULT_ALGO = "cacto-bic"
 TO_BUDGETS = ("calibrated", "naive")
 START_SAMPLINGS = ("uniform", "biased")
 START_SOURCES = ("distribution", "actor")
+#: the kinds of exploratory warm starts of the TO phases (``cacto_algo.multistart``)
+EXPLORE_KINDS = ("random-prefix", "families")
 ACTOR_TANH_GRADIENTS = ("exact", "inward")
 
 
@@ -198,6 +200,10 @@ class PhaseConfig:
       to_explore: random-prefix exploratory warm starts per start state (``cacto_algo.multistart``); 0 solves
         the phase's warm start alone (why this default: docs/algorithm.md).
       to_explore_first: explore in the first (naive) TO phase too.
+      to_explore_kind: the exploratory warm starts (``multistart.EXPLORE_KINDS``): "random-prefix" (a random
+        held control for a random prefix, then the phase's warm start) or "families" (the task's held constants
+        and two-phase pushes, ``warm_start_families.shared_actions``, drawn without replacement; why: the
+        ``multistart`` module docstring).
       to_keep_capped: keep the solves that hit the iLQR cap (finite, below the cost bound) as targets instead of
         dropping them: iLQR only accepts descent steps, so a capped solve is a feasible trajectory no costlier
         than its warm start, and its backward pass is at the returned controls (why this default:
@@ -225,6 +231,7 @@ class PhaseConfig:
     to_warm_start_fallback: bool = False
     to_explore: int = 0
     to_explore_first: bool = True
+    to_explore_kind: str = "random-prefix"
     to_keep_capped: bool = False
     start_sampling: str = "biased"
     oversampling: int = 10
@@ -238,6 +245,7 @@ class PhaseConfig:
         _check_choice(self.to_budget, "to_budget", TO_BUDGETS)
         _check_choice(self.start_sampling, "start_sampling", START_SAMPLINGS)
         _check_choice(self.start_source, "start_source", START_SOURCES)
+        _check_choice(self.to_explore_kind, "to_explore_kind", EXPLORE_KINDS)
         if not (isinstance(self.reduced_fraction, (int, float)) and 0 < self.reduced_fraction <= 1):
             raise ValueError(f"reduced_fraction must be in (0, 1], got {self.reduced_fraction!r}")
         _check_positive_ints(self, ("to_problems", "oversampling", "td_n", "buffer_size", "chunk"))

@@ -14,6 +14,15 @@ per warm start. They are solved with their own iLQR settings (from a far-from-op
 naive budget) as one batch; per start state the kept solution is the lowest-cost successful one among the base
 solve and its explorations (the base one on ties), so exploration never makes a kept solution worse, only its
 cost lower or an unsuccessful base solve successful.
+
+The other kind of exploration, "families" (``PhaseConfig.to_explore_kind``): ``count`` warm starts per start state
+drawn without replacement from the task's point-independent warm-start families
+(``warm_start_families.shared_actions``: held constant actions, and accelerate-then-brake or two-phase pushes where
+the task has them), mapped to physical controls. Why: a random prefix followed by the base warm start is a short
+push, and where the good basin needs a committed, episode-long manoeuvre (the manipulator's half turn of the
+shoulder around the obstacles) it stays near the base: measured on the manipulator's Hard Region grid, the
+random-smooth family closes -37 % of the naive-to-best gap, the two-phase family 75 % (best of each per point,
+``cacto_algo/data/reference_optimum.json``).
 """
 
 from __future__ import annotations
@@ -24,7 +33,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from cacto_algo.config import EXPLORE_KINDS
 from cacto_algo.trajopt import ILQRConfig, ILQRSolution, solve_batch
+from cacto_envs import functional
 from cacto_envs.task import Params, Task
 
 
@@ -56,6 +67,27 @@ def random_prefix_warm_starts(
     prefix = jax.random.randint(k_len, (b * count, 1, 1), 1, (t + 1) // 2 + 1)
     base = jnp.repeat(us_base, count, axis=0)
     return jnp.where(jnp.arange(t)[None, :, None] < prefix, d, base)
+
+
+def family_warm_starts(key: jax.Array, task: Task, params: Params, batch: int, count: int) -> jax.Array:
+    """``count`` warm starts for each of ``batch`` start states, drawn without replacement (independently per start
+    state) from ``warm_start_families.shared_actions(task)`` and mapped to physical controls.
+
+    Returns:
+      [batch * count, T, m], start state b's at rows b * count ... b * count + count - 1.
+
+    Raises:
+      ValueError: ``count`` < 1 or more than the task has family sequences.
+    """
+    from cacto_algo.warm_start_families import shared_actions
+
+    pool = jnp.asarray(shared_actions(task))
+    if not 1 <= count <= pool.shape[0]:
+        raise ValueError(f"count must be in [1, {pool.shape[0]}] (the task's family sequences), got {count}")
+    # per start state, the first ``count`` of a uniformly random permutation of the pool
+    picks = jnp.argsort(jax.random.uniform(key, (batch, pool.shape[0])), axis=1)[:, :count]
+    actions = pool[picks.reshape(-1)]
+    return functional.action_to_control(task, params, actions).astype(pool.dtype)
 
 
 def best_of(base: ILQRSolution, explored: ILQRSolution, count: int) -> tuple[ILQRSolution, np.ndarray]:
@@ -99,21 +131,29 @@ def solve_explored(
     count: int,
     key: jax.Array,
     explore_config: ILQRConfig,
+    kind: str = "random-prefix",
 ) -> tuple[ILQRSolution, dict]:
     """One TO batch with exploration: ``solve_batch`` from ``us_init`` (None: naive) with ``base_config``, and
-    (``count`` > 0) from ``count`` random-prefix warm starts of each with ``explore_config``; the best per start.
+    (``count`` > 0) from ``count`` exploratory warm starts of each with ``explore_config``, of ``kind``
+    (``EXPLORE_KINDS``: random prefixes of the base warm start, or the task's families); the best per start.
 
     Returns:
       (solutions [B], stats: ``to_explored`` (exploratory solves), ``to_explore_improved`` (share of start states
       whose kept solution is an exploration's), ``to_explore_success_rate``).
     """
+    if kind not in EXPLORE_KINDS:
+        raise ValueError(f"kind must be one of {EXPLORE_KINDS}, got {kind!r}")
     sol = solve_batch(task, x0s, us_init, params=params, config=base_config)
     if count == 0:
         return sol, {}
-    if us_init is None:
-        us_init = jax.vmap(task.naive_controls, in_axes=(0, None))(jnp.asarray(x0s), params)
-    low, high = task.control_bounds(params)
-    us_exp = random_prefix_warm_starts(key, jnp.asarray(us_init, jnp.asarray(x0s).dtype), low, high, count)
+    dtype = jnp.asarray(x0s).dtype
+    if kind == "families":
+        us_exp = family_warm_starts(key, task, params, int(jnp.asarray(x0s).shape[0]), count).astype(dtype)
+    else:
+        if us_init is None:
+            us_init = jax.vmap(task.naive_controls, in_axes=(0, None))(jnp.asarray(x0s), params)
+        low, high = task.control_bounds(params)
+        us_exp = random_prefix_warm_starts(key, jnp.asarray(us_init, dtype), low, high, count)
     explored = solve_batch(
         task, jnp.repeat(jnp.asarray(x0s), count, axis=0), us_exp, params=params, config=explore_config
     )
@@ -126,4 +166,4 @@ def solve_explored(
     return chosen, stats
 
 
-__all__ = ["best_of", "random_prefix_warm_starts", "solve_explored"]
+__all__ = ["EXPLORE_KINDS", "best_of", "family_warm_starts", "random_prefix_warm_starts", "solve_explored"]

@@ -150,9 +150,10 @@ def solve(task: Task, params: Params, config: CactoConfig, iteration: int, x0s, 
     """The batched solve of TO phase ``iteration``: (solutions [N_i], exploration stats).
 
     From the phase's warm starts ``us_init`` (None: naive) with ``ilqr``; with ``config.to_explore`` > 0 (in the
-    first phase only if ``config.to_explore_first``), also from that many random-prefix warm starts per start
-    state with the naive budget, keeping the best (``multistart.solve_explored``; its key is derived from the
-    phase's start-state key ``key``, so the start states do not depend on ``to_explore``).
+    first phase only if ``config.to_explore_first``), also from that many exploratory warm starts per start
+    state (``config.to_explore_kind``) with the naive budget, keeping the best (``multistart.solve_explored``;
+    its key is derived from the phase's start-state key ``key``, so the start states do not depend on
+    ``to_explore``).
     """
     count = config.to_explore if iteration > 0 or config.to_explore_first else 0
     return multistart.solve_explored(
@@ -164,6 +165,7 @@ def solve(task: Task, params: Params, config: CactoConfig, iteration: int, x0s, 
         count=count,
         key=jax.random.fold_in(key, 1),
         explore_config=ilqr_config(task, config, "naive"),
+        kind=config.to_explore_kind,
     )
 
 

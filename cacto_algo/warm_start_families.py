@@ -382,6 +382,27 @@ def manipulator_via_actions(task: Task, params: Params, x0s) -> np.ndarray:
     return actions.reshape(k, f, t, 3).astype(np.float32)
 
 
+def shared_actions(task: Task) -> np.ndarray:
+    """The point-independent families of ``task`` pooled, the warm starts that need no start state: "constant"
+    (every task) and "two-phase" (2-D actions and the manipulator), in :func:`family_actions`' order.
+
+    Returns:
+      [F, T, m] float32 Gymnasium actions (the manipulator: 52 + 18 = 70 sequences; the point masses and the car:
+      32 + 12 or 32 + 24; any other task: its constants, 2 (3^m - 1) of them for m >= 3, 32 for m = 2, 4 for
+      m = 1).
+    """
+    t, m = task.horizon, task.control_dim
+    families = [constant_actions(t, dim=m) if m != 1 else _unit_constants(t)]
+    if m == 2 or task.id.startswith(MANIPULATOR_PREFIX):
+        families.append(two_phase_actions(task, t))
+    return np.concatenate(families).astype(np.float32)
+
+
+def _unit_constants(horizon: int) -> np.ndarray:
+    """m = 1: the actions +-1 and +-0.5 held (``unit_directions`` has no 1-D case)."""
+    return np.stack([np.full((horizon, 1), a, np.float32) for a in (1.0, -1.0, 0.5, -0.5)])
+
+
 def family_actions(task: Task, params: Params, grid, rng: np.random.Generator, n_random: int) -> dict[str, np.ndarray]:
     """Every searched family's warm starts per grid point (the reference rows are solved apart).
 

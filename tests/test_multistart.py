@@ -114,3 +114,50 @@ def test_phase_solve_explores_the_first_phase_unless_told_not_to():
         CactoConfig.for_task(task.id, to_explore=-1)
     with pytest.raises(ValueError, match="to_explore"):
         CactoConfig.for_task(task.id, to_explore=True)
+
+
+def test_family_warm_starts_are_the_tasks_shared_families_drawn_without_replacement():
+    """Each start state's explorations are distinct members of ``shared_actions`` (held constants, then the
+    task's two-phase pushes), mapped to physical controls; the draws differ between start states and keys."""
+    from cacto_algo.warm_start_families import constant_actions, shared_actions, two_phase_actions
+
+    task = cacto_envs.make_task("CactoManipulator-v0")
+    params = task.default_params()
+    pool = shared_actions(task)
+    assert pool.shape == (52 + 18, task.horizon, 3)
+    np.testing.assert_array_equal(pool[:52], constant_actions(task.horizon, dim=3))
+    np.testing.assert_array_equal(pool[52:], two_phase_actions(task, task.horizon))
+    us = np.asarray(multistart.family_warm_starts(jax.random.PRNGKey(0), task, params, 5, 8))
+    assert us.shape == (40, task.horizon, 3)
+    controls = np.asarray(functional.action_to_control(task, params, jnp.asarray(pool)))
+    # which pool sequence each warm start is (every one is exactly one of them)
+    match = np.all(np.abs(us[:, None] - controls[None]) < 1e-4, axis=(2, 3))
+    assert np.all(match.sum(axis=1) == 1)
+    index = match.argmax(axis=1).reshape(5, 8)
+    assert all(len(set(row)) == 8 for row in index), "without replacement per start state"
+    assert len({tuple(row) for row in index}) > 1, "independent per start state"
+    other = np.asarray(multistart.family_warm_starts(jax.random.PRNGKey(1), task, params, 5, 8))
+    assert not np.allclose(other, us)
+    # a 1-D task has its four held constants; asking for more than the pool is an error
+    toy = cacto_envs.make_task("CactoToy1D-v0")
+    np.testing.assert_array_equal(shared_actions(toy)[:, 0, 0], [1.0, -1.0, 0.5, -0.5])
+    with pytest.raises(ValueError, match="count"):
+        multistart.family_warm_starts(jax.random.PRNGKey(0), toy, toy.default_params(), 2, 5)
+
+
+def test_family_exploration_solves_and_never_loses():
+    """ "families" in a real solve: the kept solutions are never worse than the base ones, and the config's kind is
+    what the phase uses (an unknown kind is an error)."""
+    task = cacto_envs.make_task("CactoToy1D-v0")
+    params = task.default_params()
+    x0s = jnp.asarray([[0.0, 0.0], [0.1, 0.0], [1.6, 0.0]], jnp.float32)
+    cfg = ILQRConfig.for_task(task.id, warm_start="naive")
+    base, _ = multistart.solve_explored(task, params, x0s, None, cfg, count=0, key=None, explore_config=cfg)
+    config = CactoConfig.for_task(task.id, to_explore=4, to_explore_kind="families")
+    chosen, stats = phase.solve(task, params, config, 0, x0s, None, cfg, jax.random.PRNGKey(0))
+    assert stats["to_explored"] == 12
+    assert np.all(np.asarray(chosen.cost) <= np.asarray(base.cost) + 1e-6)
+    with pytest.raises(ValueError, match="kind"):
+        multistart.solve_explored(task, params, x0s, None, cfg, count=1, key=None, explore_config=cfg, kind="x")
+    with pytest.raises(ValueError, match="to_explore_kind"):
+        CactoConfig.for_task(task.id, to_explore_kind="random")
