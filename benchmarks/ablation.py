@@ -99,6 +99,10 @@ VARIANTS: dict[str, dict] = {
     # (multistart: "families") instead of random prefixes: the manipulator's random prefixes stay near the naive
     # basin (its random-smooth family closes -37 % of the naive-to-best gap, its two-phase family 75 %)
     "rest-bb-uniform-families": {**REST_BB_UNIFORM_EXPLORE, "to_explore_kind": "families"},
+    # rest-bb-uniform-explore with the Sobolev loss's gradient weight 10 (the row's 1e3 fits the value gradients
+    # and leaves the values: on the manipulator its critic stays no better than a constant on fresh solutions,
+    # critic_fresh_rel 0.8; the AlienGO planner's measurement: value RMSE 30.9 at 1e3, 5.7 at 10)
+    "rest-bb-uniform-explore-gw10": {**REST_BB_UNIFORM_EXPLORE, "gradient_weight": 10.0},
     # the point mass's row with 8 explorations in the later phases (the first, naive phase alone: 8 more solves of
     # each of its 300 problems would take most of a 5-minute run); no compaction (its compile per batch size)
     "explore-later": {"to_explore": 8, "to_explore_first": False},
