@@ -81,7 +81,25 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
         start_sampling="uniform",
         std_critic=False,
     ),
-    "CactoManipulator-v0": TaskDefaults(550, 330_000, 50, 1024, 2**17),
+    # not in the authors' code (they: TD(50), batch 1024, 2^17, gradient weight 1e3, biased start states and the
+    # std-critic): the car's row (Monte-Carlo targets TD(T), batch 512, a 2^19 buffer, capped solves kept, half the
+    # start states at rest, uniform start states, no std-critic, 8 random-prefix explorations, compacted) with the
+    # Sobolev gradient weight 10 (the AlienGO planners'), which the critic needs to fit values here (why, measured:
+    # docs/algorithm.md, "The manipulator's row")
+    "CactoManipulator-v0": TaskDefaults(
+        550,
+        330_000,
+        100,
+        512,
+        2**19,
+        gradient_weight=10.0,
+        to_explore=8,
+        to_compaction=True,
+        to_keep_capped=True,
+        start_rest_fraction=0.5,
+        start_sampling="uniform",
+        std_critic=False,
+    ),
     "CactoReacher-v0": TaskDefaults(250, 150_000, 62, 2048, 2**17),
     # not in the authors' code: the naive budget and fallback, start states from the actor, gradient_weight 10
     # (why: docs/algorithm.md, "The AlienGO planners' row")

@@ -125,3 +125,15 @@ def test_a_label_keeps_its_cells_and_results_apart_from_the_unlabelled_ones(tmp_
     out = json.loads((tmp_path / "ablation_T-v0_5min-dec24_cpu.json").read_text())
     assert out["label"] == "dec24" and [c["seed"] for c in out["cells"]] == [0]
     assert [c["seed"] for c in out["stopped"]] == [2] and not (tmp_path / "ablation_T-v0_5min_cpu.json").exists()
+
+
+@pytest.mark.parametrize(
+    ("task_id", "variant"),
+    [("CactoDubinsCar-v0", "rest-bb-uniform-explore"), ("CactoManipulator-v0", "rest-bb-uniform-explore-gw10")],
+)
+def test_a_measured_row_is_its_variant(task_id, variant):
+    """The car's and the manipulator's rows are the variants measured for them (docs/algorithm.md): the variant's
+    overrides change nothing of the task's defaults."""
+    overrides = dict(ablation.VARIANTS[variant])
+    overrides["td_n"] = min(overrides["td_n"], cacto_envs.make_task(task_id).horizon)
+    assert CactoConfig.for_task(task_id, **overrides) == CactoConfig.for_task(task_id)

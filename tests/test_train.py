@@ -287,7 +287,15 @@ def test_presets_and_per_task_table():
     # the car's row replaces the presets' start sampling and std-critic, and adds exploration (docs/algorithm.md)
     assert (car.start_sampling, car.std_critic, car.reduced_fraction, car.to_explore) == ("uniform", False, 0.25, 8)
     assert (car.td_n, car.batch_size, car.start_rest_fraction, car.to_keep_capped) == (200, 512, 0.5, True)
-    assert CactoConfig.for_task("CactoManipulator-v0").batch_size == 1024
+    arm = CactoConfig.for_task("CactoManipulator-v0")  # the car's row with the gradient weight 10
+    assert (arm.to_problems, arm.total_updates, arm.td_n, arm.batch_size, arm.gradient_weight) == (
+        550,
+        330_000,
+        100,
+        512,
+        10.0,
+    )
+    assert (arm.start_sampling, arm.std_critic, arm.to_explore, arm.to_keep_capped) == ("uniform", False, 8, True)
     # a registered task missing from the table gets the row derived from its dimensions and horizon (the third
     # party's pendulum: n 3, m 1, T 60): N = 50 (n + m), 100 N updates, Monte-Carlo TD(T), the first phase in the
     # buffer; an id that is not registered gets the generic row
