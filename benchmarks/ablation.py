@@ -103,6 +103,20 @@ VARIANTS: dict[str, dict] = {
     # and leaves the values: on the manipulator its critic stays no better than a constant on fresh solutions,
     # critic_fresh_rel 0.8; the AlienGO planner's measurement: value RMSE 30.9 at 1e3, 5.7 at 10)
     "rest-bb-uniform-explore-gw10": {**REST_BB_UNIFORM_EXPLORE, "gradient_weight": 10.0},
+    # the manipulator's authors' row (TD(50), batch 1024, 2^17, biased start states, the std-critic, no exploration)
+    # with the gradient weight 10 alone: which of the car's options the manipulator needs
+    "authors-gw10": {
+        "gradient_weight": 10.0,
+        "td_n": 50,
+        "batch_size": 1024,
+        "buffer_size": 2**17,
+        "to_explore": 0,
+        "to_compaction": False,
+        "to_keep_capped": False,
+        "start_rest_fraction": 0.0,
+        "start_sampling": "biased",
+        "std_critic": True,
+    },
     # the point mass's row with 8 explorations in the later phases (the first, naive phase alone: 8 more solves of
     # each of its 300 problems would take most of a 5-minute run); no compaction (its compile per batch size)
     "explore-later": {"to_explore": 8, "to_explore_first": False},
