@@ -103,6 +103,8 @@ VARIANTS: dict[str, dict] = {
     # and leaves the values: on the manipulator its critic stays no better than a constant on fresh solutions,
     # critic_fresh_rel 0.8; the AlienGO planner's measurement: value RMSE 30.9 at 1e3, 5.7 at 10)
     "rest-bb-uniform-explore-gw10": {**REST_BB_UNIFORM_EXPLORE, "gradient_weight": 10.0},
+    # a task's row with the gradient weight 10 (the manipulator's and the AlienGO planners'; the rest: 1e3)
+    "gw10": {"gradient_weight": 10.0},
     # the manipulator's authors' row (TD(50), batch 1024, 2^17, biased start states, the std-critic, no exploration)
     # with the gradient weight 10 alone: which of the car's options the manipulator needs
     "authors-gw10": {
