@@ -55,6 +55,18 @@ _PLANNER = TaskDefaults(
     gradient_weight=10.0,
 )
 
+#: the car's options beyond the numbers of a row (the manipulator's row takes them too): 8 random-prefix
+#: explorations per start state, compacted solves, capped solves kept, half the start states at rest, uniform start
+#: states, no std-critic
+_EXPLORED_AT_REST = dict(
+    to_explore=8,
+    to_compaction=True,
+    to_keep_capped=True,
+    start_rest_fraction=0.5,
+    start_sampling="uniform",
+    std_critic=False,
+)
+
 TASK_DEFAULTS: dict[str, TaskDefaults] = {
     # to_budget "naive": the p99 iLQR budget in every TO phase (why: docs/algorithm.md)
     "CactoSingleIntegrator-v0": TaskDefaults(200, 25_000, 25, 2048, 2**16, to_budget="naive"),
@@ -74,12 +86,7 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
         512,
         2**19,
         actor_weight_decay=1e-2,
-        to_explore=8,
-        to_compaction=True,
-        to_keep_capped=True,
-        start_rest_fraction=0.5,
-        start_sampling="uniform",
-        std_critic=False,
+        **_EXPLORED_AT_REST,
     ),
     # not in the authors' code (they: TD(50), batch 1024, 2^17, gradient weight 1e3, biased start states and the
     # std-critic): the car's row (Monte-Carlo targets TD(T), batch 512, a 2^19 buffer, capped solves kept, half the
@@ -93,12 +100,7 @@ TASK_DEFAULTS: dict[str, TaskDefaults] = {
         512,
         2**19,
         gradient_weight=10.0,
-        to_explore=8,
-        to_compaction=True,
-        to_keep_capped=True,
-        start_rest_fraction=0.5,
-        start_sampling="uniform",
-        std_critic=False,
+        **_EXPLORED_AT_REST,
     ),
     "CactoReacher-v0": TaskDefaults(250, 150_000, 62, 2048, 2**17),
     # not in the authors' code: the naive budget and fallback, start states from the actor, gradient_weight 10
