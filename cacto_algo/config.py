@@ -197,10 +197,10 @@ class PhaseConfig:
         why this default: docs/algorithm.md).
       to_warm_start_fallback: in the actor-warm-started phases, the naive warm start replaces the actor's
         rollout wherever that rollout costs more or is not finite (why this default: docs/algorithm.md).
-      to_explore: random-prefix exploratory warm starts per start state (``cacto_algo.multistart``); 0 solves
-        the phase's warm start alone (why this default: docs/algorithm.md).
+      to_explore: exploratory warm starts per start state, of ``to_explore_kind`` (``cacto_algo.multistart``); 0
+        solves the phase's warm start alone (why this default: docs/algorithm.md).
       to_explore_first: explore in the first (naive) TO phase too.
-      to_explore_kind: the exploratory warm starts (``multistart.EXPLORE_KINDS``): "random-prefix" (a random
+      to_explore_kind: the exploratory warm starts (``EXPLORE_KINDS``): "random-prefix" (a random
         held control for a random prefix, then the phase's warm start) or "families" (the task's held constants
         and two-phase pushes, ``warm_start_families.shared_actions``, drawn without replacement; why: the
         ``multistart`` module docstring).

@@ -35,6 +35,7 @@ import numpy as np
 
 from cacto_algo.config import EXPLORE_KINDS
 from cacto_algo.trajopt import ILQRConfig, ILQRSolution, solve_batch
+from cacto_algo.warm_start_families import shared_actions
 from cacto_envs import functional
 from cacto_envs.task import Params, Task
 
@@ -79,15 +80,13 @@ def family_warm_starts(key: jax.Array, task: Task, params: Params, batch: int, c
     Raises:
       ValueError: ``count`` < 1 or more than the task has family sequences.
     """
-    from cacto_algo.warm_start_families import shared_actions
-
     pool = jnp.asarray(shared_actions(task))
     if not 1 <= count <= pool.shape[0]:
         raise ValueError(f"count must be in [1, {pool.shape[0]}] (the task's family sequences), got {count}")
     # per start state, the first ``count`` of a uniformly random permutation of the pool
     picks = jnp.argsort(jax.random.uniform(key, (batch, pool.shape[0])), axis=1)[:, :count]
     actions = pool[picks.reshape(-1)]
-    return functional.action_to_control(task, params, actions).astype(pool.dtype)
+    return functional.action_to_control(task, params, actions)
 
 
 def best_of(base: ILQRSolution, explored: ILQRSolution, count: int) -> tuple[ILQRSolution, np.ndarray]:

@@ -80,17 +80,18 @@ def unit_directions(dim: int = 2, n_directions: int | None = None) -> np.ndarray
     Args:
       dim: m, the actions' dimension.
       n_directions: dim 2 only: that many directions evenly spaced counter-clockwise from +x (default 16); for
-        dim >= 3 the directions are fixed (None, or their count 3^m - 1).
+        dim 1 and dim >= 3 the directions are fixed (None, or their count 3^m - 1).
 
     Returns:
-      [D, m] float64. dim 2: (cos a_j, sin a_j), a_j = 2 pi j / D. dim >= 3: the 3^m - 1 nonzero points of
-      {-1, 0, 1}^m divided by their norms, in ``itertools.product`` order (the last coordinate fastest).
+      [D, m] float64. dim 2: (cos a_j, sin a_j), a_j = 2 pi j / D. dim 1 and dim >= 3: the 3^m - 1 nonzero
+      points of {-1, 0, 1}^m divided by their norms, in ``itertools.product`` order (the last coordinate fastest;
+      dim 1: -1, +1).
 
     Raises:
-      ValueError: dim < 2, or ``n_directions`` given for dim >= 3 other than 3^m - 1.
+      ValueError: dim < 1, or ``n_directions`` given for dim != 2 other than 3^m - 1.
     """
-    if dim < 2:
-        raise ValueError(f"held constant directions need dim >= 2, got {dim}")
+    if dim < 1:
+        raise ValueError(f"held constant directions need dim >= 1, got {dim}")
     if dim == 2:
         n = 16 if n_directions is None else n_directions
         angles = 2 * np.pi * np.arange(n) / n
@@ -388,19 +389,13 @@ def shared_actions(task: Task) -> np.ndarray:
 
     Returns:
       [F, T, m] float32 Gymnasium actions (the manipulator: 52 + 18 = 70 sequences; the point masses and the car:
-      32 + 12 or 32 + 24; any other task: its constants, 2 (3^m - 1) of them for m >= 3, 32 for m = 2, 4 for
-      m = 1).
+      32 + 12 or 32 + 24; any other task: its 2 (3^m - 1) held constants, 4 for m = 1).
     """
     t, m = task.horizon, task.control_dim
-    families = [constant_actions(t, dim=m) if m != 1 else _unit_constants(t)]
+    families = [constant_actions(t, dim=m)]
     if m == 2 or task.id.startswith(MANIPULATOR_PREFIX):
         families.append(two_phase_actions(task, t))
     return np.concatenate(families).astype(np.float32)
-
-
-def _unit_constants(horizon: int) -> np.ndarray:
-    """m = 1: the actions +-1 and +-0.5 held (``unit_directions`` has no 1-D case)."""
-    return np.stack([np.full((horizon, 1), a, np.float32) for a in (1.0, -1.0, 0.5, -0.5)])
 
 
 def family_actions(task: Task, params: Params, grid, rng: np.random.Generator, n_random: int) -> dict[str, np.ndarray]:

@@ -140,7 +140,7 @@ def test_family_warm_starts_are_the_tasks_shared_families_drawn_without_replacem
     assert not np.allclose(other, us)
     # a 1-D task has its four held constants; asking for more than the pool is an error
     toy = cacto_envs.make_task("CactoToy1D-v0")
-    np.testing.assert_array_equal(shared_actions(toy)[:, 0, 0], [1.0, -1.0, 0.5, -0.5])
+    np.testing.assert_array_equal(shared_actions(toy)[:, 0, 0], [-1.0, 1.0, -0.5, 0.5])
     with pytest.raises(ValueError, match="count"):
         multistart.family_warm_starts(jax.random.PRNGKey(0), toy, toy.default_params(), 2, 5)
 
